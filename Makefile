@@ -1,0 +1,56 @@
+# One entry point for set-up, the main job, tests and benchmarks.
+# Every target is idempotent: on a set-up machine `make setup` installs nothing.
+SHELL := /bin/bash
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+VPY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+APT_PACKAGES := stockfish libegl1 libgl1-mesa-dri libosmesa6 xz-utils
+export MUJOCO_GL ?= egl
+export PYOPENGL_PLATFORM ?= egl
+export TF_CPP_MIN_LOG_LEVEL ?= 2
+
+.PHONY: setup system-deps run test lint format bench clean-venv
+
+setup: system-deps $(STAMP)
+
+# Debian packages: Stockfish (lands in /usr/games), EGL/Mesa for headless MuJoCo,
+# and python3-venv when the interpreter cannot make a venv on its own.
+system-deps:
+	@missing=""; \
+	for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	$(PYTHON) -c "import ensurepip, venv" >/dev/null 2>&1 || missing="$$missing python3-venv"; \
+	if [ -n "$$missing" ]; then \
+	  echo "apt-get install:$$missing"; \
+	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $$missing; \
+	fi
+
+$(STAMP): requirements.lock pyproject.toml
+	@$(PYTHON) -c 'import sys; v = sys.version_info[:2]; sys.exit(0 if v == (3, 11) else f"Python 3.11 is required, {sys.executable} is {v[0]}.{v[1]}")'
+	@[ -x $(VPY) ] || $(PYTHON) -m venv $(VENV)
+	$(VPY) -m pip install -q --disable-pip-version-check -r requirements.lock
+	$(VPY) -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
+	$(VPY) -m pip check
+	@touch $@
+
+# The main job on the small embedded default (grows with the pipeline).
+run: setup
+	$(VPY) -m evaluators.match --white random --black stockfish:0 --games 4 --alternate-colors --out runs/match
+
+test: setup
+	$(VPY) -m pytest -q
+
+lint: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+format: setup
+	$(VENV)/bin/ruff format .
+	$(VENV)/bin/ruff check --fix .
+
+bench: setup
+	$(VPY) bench/bench_encoding.py
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,35 @@
+"""Uniformly random legal moves."""
+
+from __future__ import annotations
+
+import random
+import threading
+
+import chess
+
+from actors.agents.base import SearchLimit
+
+
+class RandomAgent:
+    """Picks uniformly among the legal moves (seeded)."""
+
+    def __init__(self, seed: int | None = None):
+        self.name = "random"
+        self._rng = random.Random(seed)
+
+    def select_move(
+        self,
+        board: chess.Board,
+        limit: SearchLimit | None = None,
+        stop: threading.Event | None = None,
+    ) -> chess.Move:
+        moves = list(board.legal_moves)
+        if not moves:
+            raise ValueError(f"no legal moves in {board.fen()}")
+        return self._rng.choice(moves)
+
+    def new_game(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
