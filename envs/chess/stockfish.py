@@ -76,6 +76,8 @@ class StockfishConfig:
       answer_timeout_s: seconds beyond the search limit after which a silent
         engine counts as hung and is restarted.
       max_restarts_per_move: restarts allowed for one position before giving up.
+      start_timeout_s: seconds a (re)started process may take to answer the UCI
+        handshake and option commands (generous: a loaded machine is slow).
     """
 
     path: str | None = None
@@ -87,6 +89,7 @@ class StockfishConfig:
     hash_mb: int = 16
     answer_timeout_s: float = 10.0
     max_restarts_per_move: int = 3
+    start_timeout_s: float = 30.0
 
     def __post_init__(self):
         if not 0 <= self.skill_level <= 20:
@@ -115,7 +118,7 @@ class StockfishEngine:
 
     def _start(self) -> None:
         self._engine = chess.engine.SimpleEngine.popen_uci(
-            self.path, timeout=self.config.answer_timeout_s
+            self.path, timeout=self.config.start_timeout_s
         )
         self._engine.configure(
             {
@@ -177,10 +180,11 @@ class StockfishEngine:
         limit = limit or self.config.limit()
         with self._lock:
             for attempt in range(self.config.max_restarts_per_move + 1):
-                if self._engine is None:
-                    self._start()
-                watchdog = self._watchdog(limit)
+                watchdog = None
                 try:
+                    if self._engine is None:
+                        self._start()
+                    watchdog = self._watchdog(limit)
                     result = self._engine.play(board, limit)
                     if result.move is None or not board.is_legal(result.move):
                         raise chess.engine.EngineError(f"engine returned {result.move}")
@@ -200,7 +204,8 @@ class StockfishEngine:
                     )
                     self._kill()
                 finally:
-                    watchdog.cancel()
+                    if watchdog is not None:
+                        watchdog.cancel()
             raise StockfishFailedError(
                 f"Stockfish failed {self.config.max_restarts_per_move + 1} times on {board.fen()}"
             )

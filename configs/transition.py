@@ -1,0 +1,87 @@
+"""Transition-model configs: ``<path>_<scale>`` for the four planning paths.
+
+    python -m learners.transition --config configs/transition.py:vq_hybrid_cpu_small
+
+Paths: vq_hybrid, vq_pure, muzero_two_player, muzero_single_player.
+Scales:
+  paper      the paper's sizes (20-block 1024-hidden / 256-bottleneck stacks, 30
+             blocks for g', head hiddens 256, batch 2048; 200k steps for MuZero
+             and VQHybrid, 400k for VQPure; ``muzero_*_paper600k`` is the 3x-compute
+             control).
+  cpu_small  sized for a 2-core CPU: a 64-channel state, 2-block g and g', a
+             1-block f; every variant gets the same wall-clock budget.
+"""
+
+from __future__ import annotations
+
+import ml_collections
+
+PATHS = ("vq_hybrid", "vq_pure", "muzero_two_player", "muzero_single_player")
+
+
+def _model(scale: str, path: str) -> ml_collections.ConfigDict:
+    uses_codes = path.startswith("vq_")
+    if scale == "paper":
+        m = dict(
+            hidden=1024,
+            bottleneck=256,
+            repr_blocks=1,
+            action_blocks=20,
+            code_blocks=30,
+            pred_blocks=2,
+            head_hidden=256,
+        )
+    else:
+        m = dict(
+            hidden=64,
+            bottleneck=32,
+            repr_blocks=1,
+            action_blocks=2,
+            code_blocks=2,
+            pred_blocks=1,
+            head_hidden=128,
+        )
+    m.update(
+        num_codebooks=2 if uses_codes else 0,
+        codebook_size=64,
+        code_head="factorised",
+        global_pooling=True,
+    )
+    return ml_collections.ConfigDict(m)
+
+
+def make(path: str, scale: str, steps: int | None = None) -> ml_collections.ConfigDict:
+    if path not in PATHS:
+        raise ValueError(f"unknown path {path!r}; expected one of {PATHS}")
+    c = ml_collections.ConfigDict()
+    c.path = path
+    c.scale = scale
+    c.seed = 0
+    c.model = _model(scale, path)
+    c.unroll_steps = 10  # M agent steps per window (the paper's 10)
+    c.batch_size = 2048 if scale == "paper" else 64
+    c.num_steps = steps or (
+        (400_000 if path == "vq_pure" else 200_000) if scale == "paper" else 20_000
+    )
+    c.max_train_seconds = 0.0  # > 0: stop after this wall-clock budget (fair comparisons)
+    c.loss = ml_collections.ConfigDict(dict(value_weight=1.0, reward_weight=1.0))
+    c.optim = ml_collections.ConfigDict(
+        dict(
+            learning_rate=3e-4, decay_steps=100_000, decay_rate=0.9, staircase=False, grad_clip=1.0
+        )
+    )
+    c.checkpoint_every = 5_000 if scale == "paper" else 500
+    c.log_every = 100 if scale == "paper" else 50
+    c.eval_every = 5_000 if scale == "paper" else 1_000
+    c.eval_batches = 20
+    c.data = ml_collections.ConfigDict(dict(train_records="", valid_records="", prefetch=4))
+    return c
+
+
+def get_config(arg: str = "vq_hybrid_cpu_small") -> ml_collections.ConfigDict:
+    if arg.endswith("_paper600k"):
+        return make(arg[: -len("_paper600k")], "paper", steps=600_000)
+    for scale in ("cpu_small", "paper"):
+        if arg.endswith("_" + scale):
+            return make(arg[: -len(scale) - 1], scale)
+    raise ValueError(f"config {arg!r} must be <path>_cpu_small, <path>_paper or <path>_paper600k")

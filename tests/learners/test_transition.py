@@ -1,0 +1,135 @@
+"""Transition learner: path layouts by hand, learning on a fixed batch, exact resume."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+from configs import transition as transition_configs
+from envs.chess import actions as chess_actions
+from envs.chess import observation as chess_obs
+from learners.transition import paths
+from learners.transition.learner import TransitionLearner
+from tests.conftest import random_game_boards
+
+
+def tiny_config(path: str, m: int = 3):
+    c = transition_configs.make(path, "cpu_small")
+    c.model.update(
+        hidden=16,
+        bottleneck=8,
+        action_blocks=1,
+        code_blocks=1,
+        pred_blocks=1,
+        head_hidden=16,
+        codebook_size=4,
+    )
+    c.unroll_steps = m
+    c.batch_size = 8
+    c.log_every = 5
+    c.checkpoint_every = 5
+    c.eval_every = 1000
+    c.optim.learning_rate = 3e-3
+    return c
+
+
+def real_windows(batch: int, m: int, seed: int = 0, num_codebooks: int = 2, k: int = 4):
+    """Windows of consecutive positions from seeded random games (player view)."""
+    rng = np.random.default_rng(seed)
+    boards = [b.copy() for b in random_game_boards(4, seed=seed, max_plies=80)]
+    obs = np.stack([chess_obs.encode_observation(b) for b in boards])
+    acts = np.array([chess_actions.legal_action_indices(b)[0] for b in boards])
+    starts = rng.integers(0, len(boards) - m, size=batch)
+    idx = starts[:, None] + np.arange(m)[None, :]
+    return {
+        "observations": obs[idx],
+        "actions": acts[idx].astype(np.int32),
+        "policy_mask": np.ones((batch, m), np.float32),
+        "rewards": np.zeros((batch, m), np.float32),
+        "value_targets": np.where(rng.random((batch, 1)) < 0.5, 1.0, -1.0)
+        .repeat(m, 1)
+        .astype(np.float32),
+        "codes": rng.integers(0, k, size=(batch, m, num_codebooks)).astype(np.int32),
+    }
+
+
+def test_step_kinds():
+    assert paths.step_kinds("vq_hybrid", 2) == ("action", "code", "action", "code")
+    assert paths.step_kinds("vq_pure", 3) == ("action", "code", "code")
+    assert paths.step_kinds("muzero_two_player", 2) == ("action", "action")
+    with pytest.raises(ValueError, match="unknown planning path"):
+        paths.step_kinds("alphazero", 2)
+
+
+def test_hybrid_path_batch_layout_by_hand():
+    w = real_windows(2, 2)
+    w["rewards"][:, -1] = [1.0, -1.0]
+    p = paths.path_batch(w, "vq_hybrid", 2)
+    np.testing.assert_array_equal(p["actions"][:, 0::2], w["actions"])
+    np.testing.assert_array_equal(p["actions"][:, 1::2], 0)
+    np.testing.assert_array_equal(p["codes"][:, 1::2], w["codes"])
+    np.testing.assert_array_equal(p["policy_mask"], [[1, 0, 1, 0]] * 2)
+    np.testing.assert_array_equal(p["reward_targets"], [[0, 0, 0, 1], [0, 0, 0, -1]])
+    np.testing.assert_array_equal(p["observation"], w["observations"][:, 0])
+    pure = paths.path_batch(w, "vq_pure", 2)
+    np.testing.assert_array_equal(pure["codes"][:, 1], w["codes"][:, 0])
+    del w["codes"]
+    with pytest.raises(ValueError, match="needs 'codes'"):
+        paths.path_batch(w, "vq_hybrid", 2)
+
+
+@pytest.mark.parametrize("path", paths.PATHS)
+def test_each_variant_learns_a_fixed_batch(path):
+    config = tiny_config(path)
+    learner = TransitionLearner(config)
+    window = real_windows(8, config.unroll_steps)
+    state = learner.init(window)
+    batch = learner.to_path_batch(window)
+    first = None
+    for _ in range(40):
+        state, metrics = learner.train_step(state, batch)
+        first = float(metrics["loss"]) if first is None else first
+    assert float(metrics["loss"]) < 0.6 * first
+    assert float(metrics["policy_top1"]) > 0.5
+    if paths.uses_codes(path):
+        assert "code_accuracy" in metrics
+
+
+def test_resume_matches_uninterrupted(tmp_path):
+    config = tiny_config("vq_hybrid")
+    windows = [real_windows(8, config.unroll_steps, seed=i % 3) for i in range(10)]
+
+    def make_iterator(start):
+        return iter(windows[start:])
+
+    straight = TransitionLearner(config).train(
+        make_iterator, str(tmp_path / "a"), 10, tensorboard=False
+    )
+    TransitionLearner(config).train(make_iterator, str(tmp_path / "b"), 5, tensorboard=False)
+    resumed = TransitionLearner(config).train(
+        make_iterator, str(tmp_path / "b"), 10, tensorboard=False
+    )
+    assert int(resumed.step) == 10
+    for a, b in zip(
+        jax.tree_util.tree_leaves(straight.params),
+        jax.tree_util.tree_leaves(resumed.params),
+        strict=True,
+    ):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    assert (tmp_path / "b" / "metrics.jsonl").exists()
+
+
+def test_configs_parse():
+    for name in (
+        "vq_hybrid_cpu_small",
+        "muzero_single_player_paper",
+        "vq_pure_paper",
+        "muzero_two_player_paper600k",
+    ):
+        c = transition_configs.get_config(name)
+        assert c.path in paths.PATHS
+    assert transition_configs.get_config("vq_pure_paper").num_steps == 400_000
+    assert transition_configs.get_config("muzero_two_player_paper600k").num_steps == 600_000
+    with pytest.raises(ValueError):
+        transition_configs.get_config("vq_hybrid_huge")
