@@ -1,0 +1,1 @@
+"""Learner utilities shared by every stage: checkpointing, summaries, loop helpers."""
