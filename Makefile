@@ -6,7 +6,7 @@ VENV := .venv
 VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
-APT_PACKAGES := stockfish libegl1 libgl1-mesa-dri libosmesa6 xz-utils
+APT_PACKAGES := stockfish libegl1 libgl1-mesa-dri libosmesa6 xz-utils chromium
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 export TF_CPP_MIN_LOG_LEVEL ?= 2
