@@ -10,15 +10,16 @@ A path is a static tuple of step kinds, ``ACTION`` (g) or ``CODE`` (g'), and a
     value_targets   float32 [B, S]      target of v(h^s), the state before step s
     reward_targets  float32 [B, S]      target of r(h^{s+1}), the reward of step s
 
-built from a window batch of M consecutive steps of one trajectory (the
-``beam_jobs`` window reader)::
+built from a window batch of M consecutive steps of one trajectory, as the
+batch iterators of ``pipeline.replay`` yield them (extra keys are ignored)::
 
-    observations    int32   [B, M, 72]
-    actions         int32   [B, M]      (random legal-looking actions after the end)
+    observation     int32   [B, M, 72]
+    action          int32   [B, M]      (random actions after the game's end)
     policy_mask     float32 [B, M]      0 on the padding after the game's end
-    rewards         float32 [B, M]
-    value_targets   float32 [B, M]      (the final result after the end)
-    codes           int32   [B, M, Mc]  k_{t+1} = f_enc(s_t, a_t, s_{t+1}) (VQ paths)
+    reward          float32 [B, M]
+    value_target    float32 [B, M]      (the final result after the end)
+    codes           int32   [B, M, Mc]  k_{t+1} = f_enc(s_t, a_t, s_{t+1}) (VQ paths,
+                                        added by the code-labelling job)
 
 Paths (Ozair et al. 2021, section 4):
   vq_hybrid             s, a^0, k^1, a^1, k^2, ...   S = 2M (single-player view)
@@ -70,16 +71,16 @@ def uses_codes(path: str) -> bool:
 
 def path_batch(window: Mapping[str, np.ndarray], path: str, num_codebooks: int) -> dict:
     """Window batch (M game steps) -> path batch (S model steps); see module doc."""
-    obs = np.asarray(window["observations"])
+    obs = np.asarray(window["observation"])
     if obs.ndim != 3:
-        raise ValueError(f"window 'observations' must be [B, M, 72], got {obs.shape}")
+        raise ValueError(f"window 'observation' must be [B, M, 72], got {obs.shape}")
     b, m = obs.shape[:2]
     kinds = step_kinds(path, m)
     s = len(kinds)
-    acts = np.asarray(window["actions"], np.int32)
+    acts = np.asarray(window["action"], np.int32)
     pmask = np.asarray(window["policy_mask"], np.float32)
-    rewards = np.asarray(window["rewards"], np.float32)
-    values = np.asarray(window["value_targets"], np.float32)
+    rewards = np.asarray(window["reward"], np.float32)
+    values = np.asarray(window["value_target"], np.float32)
     mc = max(num_codebooks, 1)
     if uses_codes(path):
         if "codes" not in window:

@@ -43,11 +43,11 @@ def real_windows(batch: int, m: int, seed: int = 0, num_codebooks: int = 2, k: i
     starts = rng.integers(0, len(boards) - m, size=batch)
     idx = starts[:, None] + np.arange(m)[None, :]
     return {
-        "observations": obs[idx],
-        "actions": acts[idx].astype(np.int32),
+        "observation": obs[idx],
+        "action": acts[idx].astype(np.int32),
         "policy_mask": np.ones((batch, m), np.float32),
-        "rewards": np.zeros((batch, m), np.float32),
-        "value_targets": np.where(rng.random((batch, 1)) < 0.5, 1.0, -1.0)
+        "reward": np.zeros((batch, m), np.float32),
+        "value_target": np.where(rng.random((batch, 1)) < 0.5, 1.0, -1.0)
         .repeat(m, 1)
         .astype(np.float32),
         "codes": rng.integers(0, k, size=(batch, m, num_codebooks)).astype(np.int32),
@@ -64,14 +64,14 @@ def test_step_kinds():
 
 def test_hybrid_path_batch_layout_by_hand():
     w = real_windows(2, 2)
-    w["rewards"][:, -1] = [1.0, -1.0]
+    w["reward"][:, -1] = [1.0, -1.0]
     p = paths.path_batch(w, "vq_hybrid", 2)
-    np.testing.assert_array_equal(p["actions"][:, 0::2], w["actions"])
+    np.testing.assert_array_equal(p["actions"][:, 0::2], w["action"])
     np.testing.assert_array_equal(p["actions"][:, 1::2], 0)
     np.testing.assert_array_equal(p["codes"][:, 1::2], w["codes"])
     np.testing.assert_array_equal(p["policy_mask"], [[1, 0, 1, 0]] * 2)
     np.testing.assert_array_equal(p["reward_targets"], [[0, 0, 0, 1], [0, 0, 0, -1]])
-    np.testing.assert_array_equal(p["observation"], w["observations"][:, 0])
+    np.testing.assert_array_equal(p["observation"], w["observation"][:, 0])
     pure = paths.path_batch(w, "vq_pure", 2)
     np.testing.assert_array_equal(pure["codes"][:, 1], w["codes"][:, 0])
     del w["codes"]
