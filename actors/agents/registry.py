@@ -79,7 +79,59 @@ def _stockfish(spec: AgentSpec, options: dict) -> Agent:
     return StockfishAgent(config)
 
 
+def _checkpoint(spec: AgentSpec, options: dict) -> str:
+    path = options.pop("checkpoint", None) or spec.arg
+    if not path:
+        raise ValueError(
+            f"agent spec {spec.text!r}: needs checkpoint=PATH (a transition "
+            "learner workdir or one of its checkpoints/<step> folders)"
+        )
+    return path
+
+
+def _learned(kind: str, expected_paths: tuple[str, ...] | None = None):
+    def factory(spec: AgentSpec, options: dict) -> Agent:
+        from actors.agents import learned  # lazy: JAX and the model
+
+        bundle = learned.load_bundle(_checkpoint(spec, options))
+        if expected_paths and bundle.path not in expected_paths:
+            raise ValueError(
+                f"agent spec {spec.text!r}: checkpoint is a {bundle.path!r} model, "
+                f"expected one of {expected_paths}"
+            )
+        if kind == "imitation":
+            return learned.ImitationAgent(bundle, spec.text)
+        if kind == "qvalue":
+            return learned.QValueAgent(bundle, spec.text)
+        return learned.MCTSAgent(
+            bundle,
+            spec.text,
+            simulations=_pop(spec, options, "simulations", int, 100),
+            chance_mode=options.pop("chance_mode", "neutral"),
+            sample_moves=_pop(spec, options, "sample_moves", int, 0),
+            seed=_pop(spec, options, "seed", int, 0),
+            top_k=_pop(spec, options, "top_k", int, 16),
+            root_slots=_pop(spec, options, "root_slots", int, 128),
+        )
+
+    return factory
+
+
+_MCTS_HELP = (
+    "options: checkpoint=PATH, simulations, chance_mode (neutral|adversarial|"
+    "cooperative), sample_moves (first N moves sampled from visits), seed"
+)
+
 _FACTORIES: dict[str, tuple[Callable[[AgentSpec, dict], Agent], str]] = {
+    "imitation": (_learned("imitation"), "argmax of a transition model's policy; checkpoint=PATH"),
+    "qvalue": (_learned("qvalue"), "best one-step value of a transition model; checkpoint=PATH"),
+    "mcts": (_learned("mcts"), "MCTS with any transition model; " + _MCTS_HELP),
+    "vq_hybrid": (_learned("mcts", ("vq_hybrid",)), "MCTS with a VQHybrid model; " + _MCTS_HELP),
+    "vq_pure": (_learned("mcts", ("vq_pure",)), "MCTS with a VQPure model; " + _MCTS_HELP),
+    "muzero": (
+        _learned("mcts", ("muzero_two_player", "muzero_single_player")),
+        "MCTS with a MuZeroChess model; " + _MCTS_HELP,
+    ),
     "random": (_random, "uniform over legal moves; options: seed"),
     "stockfish": (
         _stockfish,

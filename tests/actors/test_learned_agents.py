@@ -1,0 +1,109 @@
+"""Learned agents on small real transition-model checkpoints: legal play, UCI, batching."""
+
+from __future__ import annotations
+
+import chess
+import numpy as np
+import pytest
+
+from actors.agents import make_agent
+from actors.agents.random_agent import RandomAgent
+from actors.batched_acting import play_games
+from configs import transition as transition_configs
+from evaluators.match import play_game
+from learners.transition.learner import TransitionLearner
+from tests.learners.test_transition import real_windows
+
+
+def tiny_checkpoint(tmp_path_factory, path: str) -> str:
+    config = transition_configs.make(path, "cpu_small")
+    config.model.update(
+        hidden=8,
+        bottleneck=8,
+        action_blocks=1,
+        code_blocks=1,
+        pred_blocks=1,
+        head_hidden=8,
+        codebook_size=4,
+    )
+    config.unroll_steps = 2
+    config.batch_size = 4
+    config.checkpoint_every = 2
+    workdir = str(tmp_path_factory.mktemp(path))
+    windows = [real_windows(4, 2, seed=i, k=4) for i in range(3)]
+    TransitionLearner(config).train(
+        lambda start: iter(windows[start:]), workdir, 2, tensorboard=False
+    )
+    return workdir
+
+
+@pytest.fixture(scope="module")
+def hybrid_ckpt(tmp_path_factory):
+    return tiny_checkpoint(tmp_path_factory, "vq_hybrid")
+
+
+@pytest.fixture(scope="module")
+def muzero_ckpt(tmp_path_factory):
+    return tiny_checkpoint(tmp_path_factory, "muzero_two_player")
+
+
+def test_imitation_and_qvalue_play_legal_games(hybrid_ckpt, muzero_ckpt):
+    for spec in (f"imitation,checkpoint={hybrid_ckpt}", f"qvalue,checkpoint={muzero_ckpt}"):
+        agent = make_agent(spec)
+        rec = play_game(agent, RandomAgent(1), max_plies=40)
+        assert rec.pgn.headers["Termination"] != "forfeit"
+        board = rec.pgn.board()
+        for move in rec.pgn.mainline_moves():
+            assert board.is_legal(move)
+            board.push(move)
+
+
+@pytest.mark.parametrize("mode", ["adversarial", "neutral"])
+def test_vq_mcts_agent_plays_and_reports_visits(hybrid_ckpt, mode):
+    agent = make_agent(f"vq_hybrid,checkpoint={hybrid_ckpt},simulations=8,chance_mode={mode}")
+    board = chess.Board()
+    out = agent.search([board])
+    counts = np.asarray(out.visit_counts)[0]
+    assert counts.sum() == pytest.approx(8, abs=1)  # root visits = simulations
+    legal = np.zeros(4672, bool)
+    from envs.chess import actions
+
+    legal[actions.legal_action_indices(board)] = True
+    assert counts[~legal].sum() == 0
+    rec = play_game(agent, RandomAgent(2), max_plies=12)
+    assert rec.pgn.headers["Termination"] in ("ply_cap", "checkmate", "stalemate")
+
+
+def test_muzero_mcts_agent_and_wrong_kind(muzero_ckpt, hybrid_ckpt):
+    agent = make_agent(f"muzero,checkpoint={muzero_ckpt},simulations=6,sample_moves=2,seed=3")
+    rec = play_game(RandomAgent(3), agent, max_plies=10)
+    assert rec.pgn.headers["Termination"] != "forfeit"
+    with pytest.raises(ValueError, match="expected one of"):
+        make_agent(f"muzero,checkpoint={hybrid_ckpt}")
+    with pytest.raises(ValueError, match="needs checkpoint"):
+        make_agent("imitation")
+    with pytest.raises(FileNotFoundError, match="neither a learner workdir"):
+        make_agent("imitation,checkpoint=/nonexistent")
+
+
+def test_batched_acting_matches_one_at_a_time(hybrid_ckpt):
+    agent = make_agent(f"imitation,checkpoint={hybrid_ckpt}")
+    calls = []
+    original = agent.select_moves
+
+    def counting(boards):
+        calls.append(len(boards))
+        return original(boards)
+
+    agent.select_moves = counting
+    games = play_games(agent, RandomAgent(4), num_games=6, max_plies=20)
+    assert all(g.outcome is not None for g in games)
+    assert max(calls) > 1  # positions of several games went through one call
+    # The imitation agent is deterministic: batched choices equal single ones.
+    boards = [g.game.board.copy() for g in games]
+    for b in boards:
+        while b.move_stack and len(b.move_stack) > 3:
+            b.pop()
+    batched = original(boards)
+    single = [original([b])[0] for b in boards]
+    assert batched == single
