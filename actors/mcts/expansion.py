@@ -1,0 +1,166 @@
+"""Calling the model on the leaves of one simulation and turning its output into a node.
+
+A new node is described by :class:`NewNode` (all ``[B, ...]``): its child slots
+(prior probabilities and the action / code of each slot, ``W`` wide), its
+network value, and the reward / discount of the edge that leads to it.
+
+Each recurrent function is called at most once per simulation, on the whole
+batch, and only when at least one root in the batch needs it
+(``jax.lax.cond``): with ``B = 1`` every simulation costs exactly one network
+call, where mctx always evaluates both functions.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import chex
+import jax
+import jax.numpy as jnp
+
+
+@chex.dataclass(frozen=True)
+class NewNode:
+    """prior ``[B, W]``, action ``[B, W]`` int32 (-1 = empty slot), value / reward /
+    discount ``[B]``, embedding ``[B, ...]``."""
+
+    prior: chex.Array
+    action: chex.Array
+    value: chex.Array
+    reward: chex.Array
+    discount: chex.Array
+    embedding: Any
+
+
+def slots_from_logits(logits, num_slots: int, top_k: int):
+    """Child slots of a node from its logits.
+
+    Args:
+      logits: ``[B, M]`` logits over ``M`` actions (or codes).
+      num_slots: ``W >= min(top_k, M)``, the slot width of the tree.
+      top_k: keep only the ``top_k`` highest-logit entries (if ``top_k < M``);
+        their prior is the softmax over all ``M`` entries (not renormalised).
+
+    Returns:
+      ``(prior [B, W], action [B, W] int32)``; unused slots have prior 0 and
+      action -1. Without truncation slot ``i`` holds entry ``i``.
+    """
+    batch, m = logits.shape
+    if top_k < m:
+        top_logits, action = jax.lax.top_k(logits, top_k)
+        prior = jnp.exp(top_logits - jax.nn.logsumexp(logits, axis=-1, keepdims=True))
+        action = action.astype(jnp.int32)
+    else:
+        prior = jax.nn.softmax(logits, axis=-1)
+        action = jnp.broadcast_to(jnp.arange(m, dtype=jnp.int32), (batch, m))
+    pad = num_slots - prior.shape[-1]
+    if pad:
+        prior = jnp.pad(prior, ((0, 0), (0, pad)))
+        action = jnp.pad(action, ((0, 0), (0, pad)), constant_values=-1)
+    return prior, action
+
+
+def decision_edge_to_chance(decision_fn, params, key, action, embedding, num_slots):
+    """Stochastic MuZero: (state, action) -> afterstate (a chance node)."""
+    out, after = decision_fn(params, key, action, embedding)
+    m = out.chance_logits.shape[-1]
+    prior, slot_action = slots_from_logits(out.chance_logits, num_slots, m)
+    value = out.afterstate_value
+    return NewNode(
+        prior=prior.astype(value.dtype),
+        action=slot_action,
+        value=value,
+        reward=jnp.zeros_like(value),
+        discount=jnp.ones_like(value),
+        embedding=after,
+    )
+
+
+def chance_edge_to_decision(chance_fn, params, key, code, embedding, num_slots, top_k):
+    """Stochastic MuZero: (afterstate, code) -> state (a decision node)."""
+    out, state = chance_fn(params, key, code, embedding)
+    prior, slot_action = slots_from_logits(out.action_logits, num_slots, top_k)
+    return NewNode(
+        prior=prior.astype(out.value.dtype),
+        action=slot_action,
+        value=out.value,
+        reward=out.reward,
+        discount=out.discount,
+        embedding=state,
+    )
+
+
+def decision_edge_to_decision(recurrent_fn, params, key, action, embedding, num_slots, top_k):
+    """MuZero: (state, action) -> state."""
+    out, state = recurrent_fn(params, key, action, embedding)
+    prior, slot_action = slots_from_logits(out.prior_logits, num_slots, top_k)
+    return NewNode(
+        prior=prior.astype(out.value.dtype),
+        action=slot_action,
+        value=out.value,
+        reward=out.reward,
+        discount=out.discount,
+        embedding=state,
+    )
+
+
+def bucket_sizes(batch: int, num_buckets: int) -> tuple[int, ...]:
+    """Sub-batch sizes ``ceil(i * B / num_buckets)``, ``i = 1 .. num_buckets`` (deduplicated)."""
+    num_buckets = max(1, min(num_buckets, batch))
+    return tuple(sorted({-(-i * batch // num_buckets) for i in range(1, num_buckets + 1)}))
+
+
+def call_if_needed(needed, fn, params, key, action, embedding, num_buckets: int = 1):
+    """Evaluates ``fn`` only for the roots that need it.
+
+    Args:
+      needed: ``[B]`` bool, roots whose leaf needs this function.
+      fn: ``(params, key, action [M], embedding [M, ...]) -> NewNode`` for any ``M``.
+      params, key: forwarded.
+      action: ``[B]`` int32; embedding: ``[B, ...]`` pytree.
+      num_buckets: with 1, ``fn`` runs on the whole batch whenever any root
+        needs it. With ``k > 1`` the needing roots are gathered into the smallest
+        sub-batch of size ``ceil(i * B / k)`` that holds them, so the network
+        cost follows the number of roots that need the call (each size is
+        compiled once; ``jax.lax.switch`` picks one at run time).
+
+    Returns:
+      ``(NewNode, branch)``: the node fields with a leading ``[B]`` axis (rows
+      of roots that did not need the call hold zeros or other roots' values
+      and must be ignored) and ``branch`` ``[]`` int32, the index into
+      ``(0,) + bucket_sizes(B, num_buckets)`` of the batch size evaluated.
+    """
+    spec = jax.eval_shape(fn, params, key, action, embedding)
+
+    def _zeros():
+        return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), spec)
+
+    batch = needed.shape[0]
+    sizes = bucket_sizes(batch, num_buckets)
+    if len(sizes) == 1:
+        out = jax.lax.cond(jnp.any(needed), lambda: fn(params, key, action, embedding), _zeros)
+        return out, jnp.any(needed).astype(jnp.int32)
+    count = jnp.sum(needed.astype(jnp.int32))
+    order = jnp.argsort(~needed, stable=True)  # roots that need the call first
+
+    def _sub_batch(size):
+        def run():
+            idx = order[:size]
+            take = lambda x: x[idx]  # noqa: E731
+            out = fn(params, key, action[idx], jax.tree_util.tree_map(take, embedding))
+            return jax.tree_util.tree_map(lambda z, y: z.at[idx].set(y), _zeros(), out)
+
+        return run
+
+    branch = jnp.where(count == 0, 0, 1 + jnp.searchsorted(jnp.asarray(sizes), count))
+    return jax.lax.switch(branch, [_zeros] + [_sub_batch(m) for m in sizes]), branch
+
+
+def merge(pick_first, a, b):
+    """Per-root select between two pytrees with a leading ``[B]`` axis."""
+
+    def _where(x, y):
+        mask = pick_first.reshape((-1,) + (1,) * (x.ndim - 1))
+        return jnp.where(mask, x, y)
+
+    return jax.tree_util.tree_map(_where, a, b)

@@ -1,0 +1,267 @@
+"""The batched search loop: traverse -> expand -> back up, once per simulation.
+
+Everything is a fixed-size array and the whole search is one ``fori_loop``
+(``loop_fn``), so a caller can ``jax.jit`` it and run it unchanged on CPU or an
+accelerator. The ``B`` roots move in lock step: at traversal step ``d`` every
+still-descending root sits at depth ``d``, so in a stochastic tree all of them
+are at the same node type (decision nodes at even depth, chance nodes at odd
+depth) and only that type's selection rule is evaluated.
+
+Conventions match mctx where they matter for like-for-like comparisons: a new
+node starts with one visit and its network value; simulation ``i`` creates node
+``i``; ``N(s)`` counts the node's own expansion; values back up as running means
+of ``r + discount * G`` (``G`` negated every ply when ``config.value_sign == -1``).
+Differences: a path that stops on an existing node (``max_depth`` reached, or a
+VQPure terminal node) backs up that node's current value instead of
+re-evaluating it, and ties are broken by the lowest slot (no random noise).
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from actors.mcts import base, expansion, selection
+from actors.mcts import tree as tree_lib
+
+
+def _row(x, node_index):
+    """``x[b, node_index[b]]`` for ``x`` ``[B, N, ...]``."""
+    return x[jnp.arange(x.shape[0]), node_index]
+
+
+def traverse(tree: tree_lib.Tree, config: base.SearchConfig, max_depth: int):
+    """Descends from every root to an unexpanded slot (or a leaf it must stop at).
+
+    Returns:
+      ``(parent [B], slot [B], child [B], depth [])``: the last node whose child
+      was selected, the selected slot (a root slot if ``parent == 0``), the
+      child's index (-1 when it must be expanded) and the last depth reached.
+    """
+    batch = tree.node_visits.shape[0]
+    root = jnp.zeros((batch,), jnp.int32)
+    scores = selection.decision_scores(
+        tree, root, tree.root_children_index, tree.root_prior, tree.root_slot_invalid, config
+    )
+    slot = selection.masked_argmax(scores)
+    child = jnp.take_along_axis(tree.root_children_index, slot[:, None], axis=1)[:, 0]
+
+    def _continues(child, depth):
+        stop_here = jnp.take_along_axis(tree.is_terminal, jnp.maximum(child, 0)[:, None], axis=1)
+        return (child >= 0) & (depth < max_depth) & ~stop_here[:, 0]
+
+    def _select(node, depth):
+        ci = _row(tree.children_index, node)
+        prior = _row(tree.children_prior, node)
+        invalid = _row(tree.children_action, node) < 0
+        args = (tree, node, ci, prior, invalid, config)
+        if not config.stochastic:
+            return selection.masked_argmax(selection.decision_scores(*args))
+        return jax.lax.cond(
+            depth % 2 == 1,
+            lambda: selection.masked_argmax(selection.chance_scores(*args)),
+            lambda: selection.masked_argmax(selection.decision_scores(*args)),
+        )
+
+    def cond_fn(state):
+        return jnp.any(state[-1])
+
+    def body_fn(state):
+        node, slot, child, depth, active = state
+        node = jnp.where(active, child, node)
+        new_slot = _select(node, depth)
+        slot = jnp.where(active, new_slot, slot)
+        new_child = jnp.take_along_axis(_row(tree.children_index, node), new_slot[:, None], axis=1)
+        child = jnp.where(active, new_child[:, 0], child)
+        depth = depth + 1
+        return node, slot, child, depth, active & _continues(child, depth)
+
+    depth = jnp.array(1, jnp.int32)
+    state = (root, slot, child, depth, _continues(child, depth))
+    node, slot, child, depth, _ = jax.lax.while_loop(cond_fn, body_fn, state)
+    return node, slot, child, depth
+
+
+def backup(tree: tree_lib.Tree, leaf, leaf_value, value_sign: float) -> tree_lib.Tree:
+    """Adds ``leaf_value`` ``[B]`` at ``leaf`` ``[B]`` and backs it up to the roots."""
+    b = jnp.arange(leaf.shape[0])
+    rewards, discounts, parents = tree.rewards, tree.discounts, tree.parents
+
+    def _visit(values, visits, lo, hi, node, g, active):
+        n = visits[b, node]
+        v = values[b, node]
+        v_new = (v * n + g) / (n + 1.0)
+        values = values.at[b, node].set(jnp.where(active, v_new, v))
+        visits = visits.at[b, node].set(jnp.where(active, n + 1, n))
+        q = rewards[b, node] + discounts[b, node] * value_sign * v_new
+        upd = active & (node != tree_lib.ROOT_INDEX)
+        lo = jnp.where(upd, jnp.minimum(lo, q), lo)
+        hi = jnp.where(upd, jnp.maximum(hi, q), hi)
+        return values, visits, lo, hi
+
+    always = jnp.ones_like(leaf, bool)
+    values, visits, lo, hi = _visit(
+        tree.node_values, tree.node_visits, tree.min_value, tree.max_value, leaf, leaf_value, always
+    )
+
+    def cond_fn(state):
+        return jnp.any(state[4] != tree_lib.ROOT_INDEX)
+
+    def body_fn(state):
+        values, visits, lo, hi, index, g = state
+        active = index != tree_lib.ROOT_INDEX
+        parent = jnp.where(active, parents[b, index], tree_lib.ROOT_INDEX)
+        g = jnp.where(active, rewards[b, index] + discounts[b, index] * value_sign * g, g)
+        values, visits, lo, hi = _visit(values, visits, lo, hi, parent, g, active)
+        return values, visits, lo, hi, parent, g
+
+    state = (values, visits, lo, hi, leaf, leaf_value)
+    values, visits, lo, hi, _, _ = jax.lax.while_loop(cond_fn, body_fn, state)
+    return tree.replace(node_values=values, node_visits=visits, min_value=lo, max_value=hi)
+
+
+def _set_node(x, value, *, index):
+    """``x[:, index] = value`` for ``x`` ``[B, N, ...]`` and a scalar ``index``."""
+    return jax.lax.dynamic_update_index_in_dim(x, value.astype(x.dtype), index, axis=1)
+
+
+def _simulate(sim, carry, *, params, model: dict[str, Any], config, max_depth, num_slots):
+    """One simulation: creates node ``sim + 1`` in every root that needs a new node."""
+    tree, key, n_dec, n_ch = carry  # n_dec / n_ch: [1 + num sizes] call histograms
+    key, k_dec, k_ch = jax.random.split(key, 3)
+    b = jnp.arange(tree.node_visits.shape[0])
+    parent, slot, child, _ = traverse(tree, config, max_depth)
+    expand = child < 0
+    new_index = sim + 1
+    at_root = parent == tree_lib.ROOT_INDEX
+    rslot = jnp.minimum(slot, tree.root_action.shape[1] - 1)
+    islot = jnp.minimum(slot, num_slots - 1)
+    action = jnp.where(at_root, tree.root_action[b, rslot], tree.children_action[b, parent, islot])
+    action = jnp.maximum(action, 0)
+    parent_is_chance = tree.is_chance[b, parent]
+    need_dec = expand & ~parent_is_chance
+    need_ch = expand & parent_is_chance
+
+    state_emb = jax.tree_util.tree_map(lambda x: x[b, parent], tree.embeddings)
+    shared = tree.afterstate_embeddings is None
+    after_emb = (
+        state_emb
+        if shared
+        else jax.tree_util.tree_map(lambda x: x[b, parent], tree.afterstate_embeddings)
+    )
+    buckets = model.get("num_buckets", 1)
+    dec, branch = expansion.call_if_needed(
+        need_dec, model["decision"], params, k_dec, action, state_emb, buckets
+    )
+    n_dec = n_dec.at[branch].add(1)
+    if config.stochastic:
+        ch, branch = expansion.call_if_needed(
+            need_ch, model["chance"], params, k_ch, action, after_emb, buckets
+        )
+        n_ch = n_ch.at[branch].add(1)
+        if shared:
+            new = expansion.merge(need_dec, dec, ch)
+        else:
+            new = expansion.merge(need_dec, dec.replace(embedding=None), ch.replace(embedding=None))
+    else:
+        new = dec
+    child_is_chance = need_dec if config.stochastic else jnp.zeros_like(need_dec)
+
+    # VQPure: count how many consecutive chance steps took the same code.
+    prev_code = tree.last_code[b, parent]
+    prev_run = tree.code_run[b, parent]
+    repeat = parent_is_chance & (action == prev_code)
+    run = jnp.where(parent_is_chance, jnp.where(repeat, prev_run + 1, 1), prev_run)
+    last = jnp.where(parent_is_chance, action, prev_code)
+    terminal = jnp.zeros_like(expand)
+    if config.pure_code_repeat_terminal is not None:
+        terminal = expand & parent_is_chance & (run >= config.pure_code_repeat_terminal)
+    value = jnp.where(terminal, 0.0, new.value)
+
+    put = functools.partial(_set_node, index=new_index)
+    updates = dict(
+        node_visits=put(tree.node_visits, jnp.zeros_like(parent)),
+        raw_values=put(tree.raw_values, value),
+        node_values=put(tree.node_values, value),
+        parents=put(tree.parents, jnp.where(expand, parent, tree_lib.NO_PARENT)),
+        action_from_parent=put(tree.action_from_parent, action),
+        rewards=put(tree.rewards, new.reward),
+        discounts=put(tree.discounts, new.discount),
+        is_chance=put(tree.is_chance, child_is_chance),
+        is_terminal=put(tree.is_terminal, terminal),
+        last_code=put(tree.last_code, last),
+        code_run=put(tree.code_run, run),
+        children_prior=put(tree.children_prior, new.prior),
+        children_action=put(tree.children_action, new.action),
+    )
+    if shared:
+        updates["embeddings"] = jax.tree_util.tree_map(put, tree.embeddings, new.embedding)
+    else:
+        updates["embeddings"] = jax.tree_util.tree_map(put, tree.embeddings, ch.embedding)
+        updates["afterstate_embeddings"] = jax.tree_util.tree_map(
+            put, tree.afterstate_embeddings, dec.embedding
+        )
+    link_root = expand & at_root
+    link_inner = expand & ~at_root
+    updates["root_children_index"] = tree.root_children_index.at[b, rslot].set(
+        jnp.where(link_root, new_index, tree.root_children_index[b, rslot])
+    )
+    updates["children_index"] = tree.children_index.at[b, parent, islot].set(
+        jnp.where(link_inner, new_index, tree.children_index[b, parent, islot])
+    )
+    tree = tree.replace(**updates)
+
+    leaf = jnp.where(expand, new_index, child)
+    leaf_value = jnp.where(expand, value, tree.node_values[b, jnp.maximum(child, 0)])
+    tree = backup(tree, leaf, leaf_value, config.value_sign)
+    return tree, key, n_dec, n_ch
+
+
+def run_search(
+    params,
+    rng_key,
+    tree: tree_lib.Tree,
+    model: dict[str, Any],
+    num_simulations: int,
+    config: base.SearchConfig,
+    num_slots: int,
+    loop_fn=jax.lax.fori_loop,
+):
+    """Runs ``num_simulations`` simulations on an initialised tree.
+
+    Args:
+      params: forwarded to the recurrent functions.
+      rng_key: consumed.
+      tree: from :func:`actors.mcts.tree.init_tree`, ``N = num_simulations + 1``.
+      model: ``{"decision": fn, "chance": fn, "num_buckets": int}``: wrapped
+        expansion functions ``(params, key, action [M], embedding [M, ...]) ->
+        NewNode`` and the sub-batch buckets of
+        :func:`actors.mcts.expansion.call_if_needed`.
+      num_simulations: number of simulations.
+      config: search settings.
+      num_slots: ``W``.
+      loop_fn: ``jax.lax.fori_loop`` or a drop-in replacement.
+
+    Returns:
+      ``(tree, decision_calls [1 + S], chance_calls [1 + S])``: how many
+      simulations called each function on a batch of size
+      ``(0,) + expansion.bucket_sizes(B, num_buckets)`` (``S`` sizes).
+    """
+    max_depth = num_simulations if config.max_depth is None else config.max_depth
+    body = functools.partial(
+        _simulate,
+        params=params,
+        model=model,
+        config=config,
+        max_depth=max_depth,
+        num_slots=num_slots,
+    )
+    batch = tree.node_visits.shape[0]
+    zero = jnp.zeros(
+        (1 + len(expansion.bucket_sizes(batch, model.get("num_buckets", 1))),), jnp.int32
+    )
+    tree, _, n_dec, n_ch = loop_fn(0, num_simulations, body, (tree, rng_key, zero, zero))
+    return tree, n_dec, n_ch
