@@ -1,0 +1,243 @@
+"""tf.data readers of the trajectory format (``beam_jobs.schema``).
+
+* ``trajectory_dataset``: parsed trajectories (dicts of ``schema.tf_parse``).
+* ``window_dataset``: fixed-length windows for sequence models, one per
+  trajectory visit with a uniformly sampled start step. Element keys, L = length:
+
+  ============== ======== ========= =========================================
+  key            dtype    shape     meaning
+  ============== ======== ========= =========================================
+  observation    uint8    [L, 72]   observation at step start+i; after the game
+                                    the final (terminal) observation
+  action         int32    [L]       action taken; uniformly random in
+                                    [0, 4672) after the game ends
+  legal_mask     bool     [L, 4672] legal actions (all True after the end)
+                                    -- or ``legal_bits`` uint8 [L, 584]
+                                    (np.packbits order) with ``packed=True``
+  reward         float32  [L]       reward after the action (0 after the end)
+  value_target   float32  [L]       Monte Carlo return; after the end it stays
+                                    the final result (alternating sign in the
+                                    two-player view)
+  policy_mask    float32  [L]       1 for real actions, 0 for padding
+  ============== ======== ========= =========================================
+
+* ``transition_dataset``: (s_t, a_t, s_{t+1}) for the state VQVAE. Keys:
+  observation uint8 [72], action int32 [], next_observation uint8 [72],
+  next_is_terminal bool []. In the single-player view s_{t+1} is the player's
+  next observation, after the opponent's reply; at the last step it is the
+  trajectory's ``final_observation`` (the game's final position framed for the
+  player) and ``next_is_terminal`` is True.
+"""
+
+from __future__ import annotations
+
+import tensorflow as tf
+
+from beam_jobs import schema
+
+NUM_ACTIONS = 4672
+PACKED_ACTIONS = NUM_ACTIONS // 8  # 584
+DEFAULT_WINDOW = 10
+
+
+def _files(pattern: str | list[str]) -> list[str]:
+    patterns = [pattern] if isinstance(pattern, str) else list(pattern)
+    paths = sorted(p for pat in patterns for p in tf.io.gfile.glob(pat))
+    if not paths:
+        raise FileNotFoundError(f"no TFRecord shards match {patterns}")
+    return paths
+
+
+def trajectory_dataset(
+    pattern: str | list[str],
+    shuffle_files: bool = False,
+    seed: int | None = None,
+    shard: tuple[int, int] | None = None,
+    repeat: bool = False,
+) -> tf.data.Dataset:
+    """Parsed trajectories from all shards matching ``pattern``.
+
+    ``shard=(index, count)`` keeps every count-th record (by file when there are
+    at least ``count`` files, else by record), for parallel feeders.
+    """
+    paths = _files(pattern)
+    files = tf.data.Dataset.from_tensor_slices(paths)
+    by_file = shard is not None and len(paths) >= shard[1]
+    if by_file:
+        files = files.shard(shard[1], shard[0])
+    if shuffle_files:
+        files = files.shuffle(len(paths), seed=seed, reshuffle_each_iteration=True)
+    if repeat:
+        files = files.repeat()
+    records = files.interleave(
+        lambda f: tf.data.TFRecordDataset(f, compression_type=schema.COMPRESSION),
+        cycle_length=min(4, len(paths)),
+        num_parallel_calls=tf.data.AUTOTUNE,
+        deterministic=not shuffle_files,
+    )
+    if shard is not None and not by_file:
+        records = records.shard(shard[1], shard[0])
+    return records.map(schema.tf_parse, num_parallel_calls=tf.data.AUTOTUNE)
+
+
+def legal_coordinates(traj: dict, steps: tf.Tensor) -> tuple[tf.Tensor, tf.Tensor]:
+    """(row int32 [N], action int32 [N]) of the legal actions at ``steps``.
+
+    Uses the stored legal actions, or rebuilds them exactly from the
+    observations of ``steps`` (``schema.rebuild_legal_actions``) when the job
+    ran with ``--legal_actions omit``.
+    """
+
+    def stored():
+        ragged = tf.RaggedTensor.from_row_lengths(traj["legal_actions"], traj["legal_counts"])
+        rows = tf.gather(ragged, steps)
+        return tf.cast(rows.value_rowids(), tf.int32), rows.flat_values
+
+    def rebuilt():
+        counts, indices = tf.numpy_function(
+            schema.rebuild_legal_actions,
+            [tf.gather(traj["observations"], steps)],
+            [tf.uint8, tf.int16],
+            stateful=False,
+        )
+        counts = tf.reshape(tf.cast(counts, tf.int32), [-1])
+        rows = tf.repeat(tf.range(tf.shape(steps)[0], dtype=tf.int32), counts)
+        return rows, tf.reshape(tf.cast(indices, tf.int32), [-1])
+
+    return tf.cond(traj["legal_stored"], stored, rebuilt)
+
+
+def dense_legal_mask(traj: dict, steps: tf.Tensor) -> tf.Tensor:
+    """bool [len(steps), 4672] legal masks of ``steps`` (indices into the trajectory)."""
+    rows, actions = legal_coordinates(traj, steps)
+    coords = tf.stack([rows, actions], axis=1)
+    updates = tf.ones_like(actions, dtype=tf.bool)
+    return tf.scatter_nd(coords, updates, [tf.shape(steps)[0], NUM_ACTIONS])
+
+
+def packed_legal_bits(traj: dict, steps: tf.Tensor) -> tf.Tensor:
+    """uint8 [len(steps), 584] legal masks of ``steps``, bit order of ``np.packbits``."""
+    rows, actions = legal_coordinates(traj, steps)
+    coords = tf.stack([rows, actions // 8], axis=1)
+    bits = tf.bitwise.left_shift(tf.ones_like(actions), 7 - actions % 8)
+    packed = tf.scatter_nd(coords, bits, [tf.shape(steps)[0], PACKED_ACTIONS])
+    return tf.cast(packed, tf.uint8)
+
+
+def pack_mask(mask: tf.Tensor) -> tf.Tensor:
+    """bool [..., 4672] -> uint8 [..., 584], bit order of ``np.packbits``."""
+    bits = tf.reshape(
+        tf.cast(mask, tf.uint8), tf.concat([tf.shape(mask)[:-1], [PACKED_ACTIONS, 8]], 0)
+    )
+    weights = tf.constant([128, 64, 32, 16, 8, 4, 2, 1], tf.uint8)
+    return tf.reduce_sum(bits * weights, axis=-1)
+
+
+def make_window(traj: dict, length: int, start: tf.Tensor, packed: bool = False) -> dict:
+    """The window of ``length`` steps of one parsed trajectory from ``start``."""
+    num_steps = traj["num_steps"]
+    t = start + tf.range(length, dtype=tf.int32)
+    valid = t < num_steps
+    last = num_steps - 1
+    clipped = tf.minimum(t, last)
+    obs_ext = tf.concat([traj["observations"], traj["final_observation"][None]], axis=0)
+    observation = tf.gather(obs_ext, tf.minimum(t, num_steps))
+    random_actions = tf.random.uniform([length], 0, NUM_ACTIONS, dtype=tf.int32)
+    action = tf.where(valid, tf.gather(traj["actions"], clipped), random_actions)
+    reward = tf.where(valid, tf.gather(traj["rewards"], clipped), 0.0)
+    final_value = traj["value_targets"][last]
+    beyond = tf.cast(t - last, tf.float32)
+    alternating = tf.where(tf.equal(tf.math.floormod(beyond, 2.0), 0.0), 1.0, -1.0)
+    pad_value = tf.where(traj["color"] < 0, final_value * alternating, final_value)
+    value = tf.where(valid, tf.gather(traj["value_targets"], clipped), pad_value)
+    window = {
+        "observation": observation,
+        "action": action,
+        "reward": reward,
+        "value_target": value,
+        "policy_mask": tf.cast(valid, tf.float32),
+    }
+    padding = tf.logical_not(valid)[:, None]
+    if packed:
+        bits = packed_legal_bits(traj, clipped)
+        window["legal_bits"] = tf.where(padding, tf.constant(255, tf.uint8), bits)
+    else:
+        window["legal_mask"] = tf.logical_or(dense_legal_mask(traj, clipped), padding)
+    return window
+
+
+def window_dataset(
+    pattern: str | list[str],
+    length: int = DEFAULT_WINDOW,
+    seed: int | None = None,
+    shuffle_buffer: int = 1024,
+    repeat: bool = True,
+    packed: bool = False,
+    shard: tuple[int, int] | None = None,
+) -> tf.data.Dataset:
+    """Windows (see module docstring), one per trajectory visit, start ~ U[0, T)."""
+    trajectories = trajectory_dataset(
+        pattern, shuffle_files=seed is not None or repeat, seed=seed, shard=shard, repeat=repeat
+    )
+    if shuffle_buffer:
+        trajectories = trajectories.shuffle(shuffle_buffer, seed=seed)
+
+    def to_window(traj):
+        start = tf.random.uniform([], 0, traj["num_steps"], dtype=tf.int32)
+        return make_window(traj, length, start, packed)
+
+    return trajectories.map(to_window, num_parallel_calls=tf.data.AUTOTUNE)
+
+
+def window_signature(
+    length: int = DEFAULT_WINDOW, packed: bool = True, group: int | None = None
+) -> dict:
+    """``tf.TensorSpec`` per key of ``window_dataset`` elements.
+
+    With ``group=G`` every spec gets a leading dimension G (G windows per item).
+    """
+    spec = {
+        "observation": tf.TensorSpec([length, schema.OBSERVATION_SIZE], tf.uint8),
+        "action": tf.TensorSpec([length], tf.int32),
+        "reward": tf.TensorSpec([length], tf.float32),
+        "value_target": tf.TensorSpec([length], tf.float32),
+        "policy_mask": tf.TensorSpec([length], tf.float32),
+    }
+    if packed:
+        spec["legal_bits"] = tf.TensorSpec([length, PACKED_ACTIONS], tf.uint8)
+    else:
+        spec["legal_mask"] = tf.TensorSpec([length, NUM_ACTIONS], tf.bool)
+    if group is not None:
+        spec = {k: tf.TensorSpec([group, *v.shape], v.dtype) for k, v in spec.items()}
+    return spec
+
+
+def transition_dataset(
+    pattern: str | list[str],
+    seed: int | None = None,
+    shuffle_buffer: int = 10_000,
+    repeat: bool = True,
+    shard: tuple[int, int] | None = None,
+) -> tf.data.Dataset:
+    """(s_t, a_t, s_{t+1}, next_is_terminal) for every step (see module docstring)."""
+    trajectories = trajectory_dataset(
+        pattern, shuffle_files=seed is not None or repeat, seed=seed, shard=shard, repeat=repeat
+    )
+
+    def to_transitions(traj):
+        obs = traj["observations"]
+        next_obs = tf.concat([obs[1:], traj["final_observation"][None]], axis=0)
+        terminal = tf.equal(tf.range(traj["num_steps"]), traj["num_steps"] - 1)
+        return tf.data.Dataset.from_tensor_slices(
+            {
+                "observation": obs,
+                "action": traj["actions"],
+                "next_observation": next_obs,
+                "next_is_terminal": terminal,
+            }
+        )
+
+    transitions = trajectories.flat_map(to_transitions)
+    if shuffle_buffer:
+        transitions = transitions.shuffle(shuffle_buffer, seed=seed)
+    return transitions

@@ -1,0 +1,68 @@
+"""Config of the chess data pipeline: Beam job, windows, Reverb table, iterators.
+
+from configs import data
+config = data.get_config()            # ml_collections.ConfigDict
+config.replay.rate_limiter.kind = "sample_to_insert"
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import ml_collections
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
+FIXTURE_GLOB = str(REPO_ROOT / "fixtures" / "chess" / "games.pgn")
+SHARED_CHESS = REPO_ROOT.parent / "shared" / "data" / "chess"
+
+
+def get_config() -> ml_collections.ConfigDict:
+    config = ml_collections.ConfigDict()
+
+    config.job = ml_collections.ConfigDict(
+        {
+            "inputs": [FIXTURE_GLOB],
+            "output_dir": "/work/data/chess/single",
+            "view": "single",  # single | two
+            "min_elo": ml_collections.FieldReference(None, field_type=int),
+            "min_date": ml_collections.FieldReference(None, field_type=str),
+            "max_date": ml_collections.FieldReference(None, field_type=str),
+            "min_plies": 2,
+            "validation": "hash:0.05",  # hash:F | date:YYYY.MM.DD | glob:PATTERN | none
+            "games_per_chunk": 500,
+            "records_per_shard": 20_000,
+            "beam_args": ["--direct_num_workers=2", "--direct_running_mode=multi_processing"],
+        }
+    )
+
+    config.windows = ml_collections.ConfigDict(
+        {
+            "train_records": "/work/data/chess/single/train/trajectories-*.tfrecord.gz",
+            "validation_records": "/work/data/chess/single/validation/trajectories-*.tfrecord.gz",
+            "length": 10,  # agent steps per window (the paper's L)
+            "shuffle_buffer": 1024,
+            "seed": 0,
+        }
+    )
+
+    config.replay = ml_collections.ConfigDict(
+        {
+            "table": "chess_windows",
+            "max_size": 8_000,  # items (x windows_per_item windows, ~7 KB each)
+            "sampler": "uniform",
+            "priority_exponent": 1.0,
+            "remover": "fifo",
+            "max_times_sampled": 0,
+            "rate_limiter": {
+                "kind": "min_size",  # min_size | sample_to_insert | queue
+                "min_size_to_sample": 500,  # items
+                "samples_per_insert": 8.0,
+                "error_buffer": 2_000.0,
+            },
+            "num_feeders": 2,
+            "windows_per_item": 32,  # G windows per Reverb item (batch size % G == 0)
+        }
+    )
+
+    config.batches = ml_collections.ConfigDict({"batch_size": 256, "prefetch": 4})
+    return config

@@ -1,0 +1,6 @@
+"""Reverb-fed training batches: tables, feeders and numpy batch iterators.
+
+Learners consume batches only through ``iterators.BatchIterator`` instances:
+``ReverbBatchIterator`` (a Reverb table filled by ``feeder.FeederPool``) or
+``InMemoryBatchIterator`` (same interface, for tests and small data).
+"""
