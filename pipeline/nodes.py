@@ -22,7 +22,11 @@ import threading
 import ml_collections
 
 log = logging.getLogger(__name__)
-REPLAY_ADDRESS_KEY = "replay.address"
+
+
+def replay_key(replay: str) -> str:
+    """Registry key under which the replay node ``replay`` publishes its address."""
+    return f"{replay}.address"
 
 
 def data_config(overrides: dict | None = None) -> ml_collections.ConfigDict:
@@ -45,8 +49,13 @@ def _flatten(d: dict, prefix: str = "") -> dict:
     return out
 
 
-def replay_server_node(ctx, checkpoint_dir: str, data: dict | None = None, port: int = 0,
-                       checkpoint_every_s: float = 60.0) -> None:
+def replay_server_node(
+    ctx,
+    checkpoint_dir: str,
+    data: dict | None = None,
+    port: int = 0,
+    checkpoint_every_s: float = 60.0,
+) -> None:
     """Serves the window table until stopped; checkpoints periodically and at exit."""
     import reverb
 
@@ -54,15 +63,17 @@ def replay_server_node(ctx, checkpoint_dir: str, data: dict | None = None, port:
 
     config = data_config(data)
     checkpointer = reverb.checkpointers.DefaultCheckpointer(checkpoint_dir)
-    server = reverb.Server([tables.make_window_table(config)], port=port or None,
-                           checkpointer=checkpointer)
+    server = reverb.Server(
+        [tables.make_window_table(config)], port=port or None, checkpointer=checkpointer
+    )
     address = f"{socket.gethostname()}:{server.port}"
     client = reverb.Client(f"localhost:{server.port}")
     size = client.server_info()[config.replay.table].current_size
-    log.info("replay server at %s, table %s restored with %d items", address,
-             config.replay.table, size)
-    ctx.publish(REPLAY_ADDRESS_KEY, address)
-    ctx.publish("replay.restored_size", size)
+    log.info(
+        "replay server at %s, table %s restored with %d items", address, config.replay.table, size
+    )
+    ctx.publish(replay_key(ctx.name), address)
+    ctx.publish(f"{ctx.name}.restored_size", size)
     try:
         while not ctx.sleep(checkpoint_every_s):
             log.info("checkpoint %s", client.checkpoint())
@@ -71,13 +82,21 @@ def replay_server_node(ctx, checkpoint_dir: str, data: dict | None = None, port:
         server.stop()
 
 
-def feeder_node(ctx, records: str, worker_index: int = 0, num_workers: int = 1,
-                data: dict | None = None, seed: int = 0, max_items: int | None = None) -> None:
+def feeder_node(
+    ctx,
+    records: str,
+    replay: str,
+    worker_index: int = 0,
+    num_workers: int = 1,
+    data: dict | None = None,
+    seed: int = 0,
+    max_items: int | None = None,
+) -> None:
     """Feeds windows of ``records`` (a glob) into the replay table until stopped."""
     from pipeline.replay.feeder import feed_windows
 
     config = data_config(data)
-    address = ctx.lookup(REPLAY_ADDRESS_KEY)
+    address = ctx.lookup(replay_key(replay))
     stop = threading.Event()
 
     def watch():
@@ -86,18 +105,112 @@ def feeder_node(ctx, records: str, worker_index: int = 0, num_workers: int = 1,
         stop.set()
 
     threading.Thread(target=watch, daemon=True).start()
-    inserted = feed_windows(address, config.replay.table, records, config.windows.length,
-                            worker_index, num_workers, seed + 1000 * ctx.attempt, stop,
-                            max_items)
+    inserted = feed_windows(
+        address,
+        config.replay.table,
+        records,
+        config.windows.length,
+        worker_index,
+        num_workers,
+        seed + 1000 * ctx.attempt,
+        stop,
+        max_items,
+    )
     log.info("feeder %d inserted %d windows", worker_index, inserted)
     while max_items is not None and not ctx.sleep(1.0):
         pass  # a bounded feeder stays up (as a service) until the program stops
 
 
-def reverb_iterator(ctx, batch_size: int, data: dict | None = None):
-    """The learners' data path: batches sampled from the replay table."""
+def reverb_iterator(ctx, replay: str, batch_size: int, data: dict | None = None):
+    """The learners' data path: batches sampled from the table of replay node ``replay``."""
     from pipeline.replay.iterators import ReverbBatchIterator
 
     config = data_config(data)
-    return ReverbBatchIterator(ctx.lookup(REPLAY_ADDRESS_KEY), config.replay.table, batch_size,
-                               prefetch=config.batches.prefetch)
+    return ReverbBatchIterator(
+        ctx.lookup(replay_key(replay)),
+        config.replay.table,
+        batch_size,
+        prefetch=config.batches.prefetch,
+    )
+
+
+def transitions_from_windows(batch: dict) -> dict:
+    """Replay windows [B, L, ...] -> state-VQVAE transitions (s_t, a_t, s_{t+1}).
+
+    Every consecutive pair of real steps (policy_mask 1 at t and t+1) of a window
+    is one transition, in the single-player view (s_{t+1} is the player's next
+    position, after the opponent's reply). Output rows: B * (L - 1), with
+    ``mask`` 0 for pairs that cross the end of the game.
+    """
+    import numpy as np
+
+    obs, act, pm = batch["observation"], batch["action"], batch["policy_mask"]
+    mask = (pm[:, :-1] * pm[:, 1:]).reshape(-1)
+    return {
+        "obs": obs[:, :-1].reshape(-1, obs.shape[-1]).astype(np.int32),
+        "action": act[:, :-1].reshape(-1).astype(np.int32),
+        "next_obs": obs[:, 1:].reshape(-1, obs.shape[-1]).astype(np.int32),
+        "mask": mask.astype(np.float32),
+    }
+
+
+def state_vqvae_learner_node(
+    ctx,
+    workdir: str,
+    replay: str,
+    variant: str = "cpu_small",
+    overrides: dict | None = None,
+    data: dict | None = None,
+    valid_records: str | None = None,
+    num_steps: int | None = None,
+) -> None:
+    """Stage one: the state VQVAE trained from Reverb windows (resumes from workdir)."""
+    from configs import state_vqvae as vq_configs
+    from learners.state_vqvae import data as vq_data
+    from learners.state_vqvae.learner import StateVQVAELearner
+
+    config = vq_configs.get_config(variant)
+    if overrides:
+        config.update_from_flattened_dict(_flatten(overrides))
+    learner = StateVQVAELearner(config)
+    dcfg = data_config(data)
+    group = dcfg.replay.get("windows_per_item", 1)  # Reverb items hold this many windows
+    wanted = max(1, config.batch_size // (dcfg.windows.length - 1))
+    windows_per_batch = -(-wanted // group) * group
+
+    def make_iterator(start_step):
+        del start_step  # replay sampling is not step-indexed; resuming restores the state
+        for batch in reverb_iterator(ctx, replay, windows_per_batch, data):
+            yield transitions_from_windows(batch)
+
+    make_valid = None
+    if valid_records:
+        valid = vq_data.records_transitions(valid_records, config.data.valid_max_games or 300)
+        make_valid = lambda: vq_data.sequential_batches(valid, 1024)  # noqa: E731
+    learner.train(
+        make_iterator, workdir, num_steps=num_steps, make_valid_batches=make_valid, log_fn=log.info
+    )
+
+
+def transition_learner_node(
+    ctx,
+    workdir: str,
+    replay: str,
+    config_name: str = "muzero_single_player_cpu_small",
+    overrides: dict | None = None,
+    data: dict | None = None,
+    num_steps: int | None = None,
+) -> None:
+    """Stage two: a transition model (any planning path) trained from Reverb windows."""
+    from configs import transition as transition_configs
+    from learners.transition.learner import TransitionLearner
+
+    config = transition_configs.get_config(config_name)
+    if overrides:
+        config.update_from_flattened_dict(_flatten(overrides))
+    learner = TransitionLearner(config)
+    learner.train(
+        lambda start: iter(reverb_iterator(ctx, replay, config.batch_size, data)),
+        workdir,
+        num_steps=num_steps,
+    )

@@ -1,0 +1,52 @@
+"""Program configs for ``python -m pipeline.launch --config configs/pipeline.py:NAME``.
+
+NAME: ``cpu_small`` (this 2-core machine, minutes per stage) or ``paper`` (the
+paper's configs; point ``train_records`` at a dataset of the whole corpus).
+Records come from ``beam_jobs.pgn_to_tfrecord`` (single-player view).
+"""
+
+from __future__ import annotations
+
+import ml_collections
+
+
+def get_config(arg: str = "cpu_small") -> ml_collections.ConfigDict:
+    if arg not in ("cpu_small", "paper"):
+        raise ValueError(f"unknown pipeline config {arg!r}; expected cpu_small or paper")
+    small = arg == "cpu_small"
+    c = ml_collections.ConfigDict()
+    c.name = f"vqm_chess_{arg}"
+    c.workdir = f"runs/pipeline_{arg}"
+    c.train_records = "/work/data/chess/single/train/trajectories-*.tfrecord.gz"
+    c.valid_records = "/work/data/chess/single/validation/trajectories-*.tfrecord.gz"
+    c.num_feeders = 2 if small else 8
+    c.replay_min_size = 1_000 if small else 50_000
+    c.replay_max_size = 50_000 if small else 2_000_000
+    c.replay_checkpoint_every_s = 120.0
+    c.windows_per_item = 32  # windows per Reverb item (batch sizes must be multiples)
+    c.state_vqvae = ml_collections.ConfigDict(
+        dict(
+            variant="cpu_small" if small else "paper",
+            num_steps=None,
+            overrides=ml_collections.ConfigDict({}),
+        )
+    )
+    c.transition = ml_collections.ConfigDict(
+        dict(
+            config_name=f"muzero_single_player_{arg}",
+            records=c.train_records,
+            unroll_steps=10,
+            num_steps=None,
+            overrides=ml_collections.ConfigDict({}),
+        )
+    )
+    c.evaluator = ml_collections.ConfigDict(
+        dict(
+            agent_template="imitation,checkpoint={checkpoint}",
+            opponents=["stockfish:0", "random"],
+            games_per_opponent=2 if small else 20,
+            max_plies=300,
+            poll_s=60.0,
+        )
+    )
+    return c

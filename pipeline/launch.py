@@ -1,0 +1,73 @@
+"""Launch the chess program: every stage, or one stage by name.
+
+    python -m pipeline.launch --config configs/pipeline.py:cpu_small --launcher local
+    python -m pipeline.launch --config configs/pipeline.py:cpu_small --launcher ray \
+        [--ray_address auto] [--stage state_vqvae] [--set transition.num_steps=2000]
+
+Every node logs where it is (``WORKDIR/logs/NODE.log`` locally, Ray's logs on a
+cluster); Ctrl-C stops all nodes. Learners resume from their checkpoints and the
+replay servers restore their tables, so rerunning the same command continues.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import logging
+import sys
+
+from evaluators.suite import load_config
+from pipeline.launchers import LAUNCHERS, launch
+from pipeline.stages import STAGES, build_program
+
+
+def _parse_value(text: str):
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--config", required=True, help="FILE.py[:ARG]")
+    parser.add_argument("--launcher", choices=LAUNCHERS, default="local")
+    parser.add_argument(
+        "--stage",
+        action="append",
+        choices=STAGES,
+        default=None,
+        help="run only these stages (repeatable); default: all",
+    )
+    parser.add_argument("--ray_address", default=None, help="join a Ray cluster (e.g. auto)")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config field, e.g. transition.num_steps=100",
+    )
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
+    config = load_config(args.config)
+    for item in args.set:
+        key, eq, value = item.partition("=")
+        if not eq:
+            parser.error(f"--set {item!r} is not KEY=VALUE")
+        config.update_from_flattened_dict({key: _parse_value(value)})
+    program = build_program(config, tuple(args.stage or STAGES))
+    kwargs = {"address": args.ray_address} if args.launcher == "ray" else {}
+    try:
+        status = launch(program, args.launcher, **kwargs)
+    except KeyboardInterrupt:
+        print("interrupted; all nodes stopped", file=sys.stderr)
+        return 130
+    print(json.dumps(status, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,128 @@
+"""The chess program: which nodes each stage runs, built from a pipeline config.
+
+Stages, in order: ``state_vqvae`` (replay server + feeders over the raw
+trajectories + the state-VQVAE learner), ``transition`` (its own replay server
+and feeders + the transition learner), and a continuous ``evaluator`` watching the
+transition learner's checkpoints. ``build_program(config, stages)`` keeps only
+the named stages (their services included).
+"""
+
+from __future__ import annotations
+
+import os
+
+import ml_collections
+
+from pipeline.program import JOB, SERVICE, NodeSpec, Program
+
+STAGES = ("state_vqvae", "transition", "evaluator")
+
+
+def _replay_nodes(
+    prefix: str, config, records: str, window_length: int, after: tuple[str, ...]
+) -> list[NodeSpec]:
+    data = {
+        "windows": {"length": window_length},
+        "replay": {
+            "rate_limiter": {"min_size_to_sample": config.replay_min_size},
+            "max_size": config.replay_max_size,
+            "windows_per_item": config.windows_per_item,
+        },
+    }
+    nodes = [
+        NodeSpec(
+            f"{prefix}_replay",
+            "pipeline.nodes:replay_server_node",
+            {
+                "checkpoint_dir": os.path.join(config.workdir, prefix, "replay_ckpt"),
+                "data": data,
+                "checkpoint_every_s": config.replay_checkpoint_every_s,
+            },
+            role=SERVICE,
+            after=after,
+        )
+    ]
+    for i in range(config.num_feeders):
+        nodes.append(
+            NodeSpec(
+                f"{prefix}_feeder_{i}",
+                "pipeline.nodes:feeder_node",
+                {
+                    "records": records,
+                    "replay": f"{prefix}_replay",
+                    "worker_index": i,
+                    "num_workers": config.num_feeders,
+                    "data": data,
+                },
+                role=SERVICE,
+                after=after,
+            )
+        )
+    return nodes, data
+
+
+def build_program(config: ml_collections.ConfigDict, stages: tuple[str, ...] = STAGES) -> Program:
+    unknown = set(stages) - set(STAGES)
+    if unknown:
+        raise ValueError(f"unknown stage(s) {sorted(unknown)}; expected some of {STAGES}")
+    nodes: list[NodeSpec] = []
+    wd = config.workdir
+    if "state_vqvae" in stages:
+        replay, data = _replay_nodes("vqvae", config, config.train_records, 2, ())
+        nodes += replay
+        nodes.append(
+            NodeSpec(
+                "state_vqvae_learner",
+                "pipeline.nodes:state_vqvae_learner_node",
+                {
+                    "workdir": os.path.join(wd, "state_vqvae"),
+                    "replay": "vqvae_replay",
+                    "variant": config.state_vqvae.variant,
+                    "overrides": config.state_vqvae.overrides.to_dict(),
+                    "data": data,
+                    "valid_records": config.valid_records,
+                    "num_steps": config.state_vqvae.num_steps,
+                },
+                role=JOB,
+            )
+        )
+    after = ("state_vqvae_learner",) if "state_vqvae" in stages else ()
+    if "transition" in stages:
+        replay, data = _replay_nodes(
+            "transition", config, config.transition.records, config.transition.unroll_steps, after
+        )
+        nodes += replay
+        nodes.append(
+            NodeSpec(
+                "transition_learner",
+                "pipeline.nodes:transition_learner_node",
+                {
+                    "workdir": os.path.join(wd, "transition"),
+                    "replay": "transition_replay",
+                    "config_name": config.transition.config_name,
+                    "overrides": config.transition.overrides.to_dict(),
+                    "data": data,
+                    "num_steps": config.transition.num_steps,
+                },
+                role=JOB,
+                after=after,
+            )
+        )
+    if "evaluator" in stages:
+        nodes.append(
+            NodeSpec(
+                "evaluator",
+                "evaluators.continuous:continuous_evaluator_node",
+                {
+                    "checkpoint_dir": os.path.join(wd, "transition", "checkpoints"),
+                    "logdir": os.path.join(wd, "eval"),
+                    "agent_template": config.evaluator.agent_template,
+                    "opponents": list(config.evaluator.opponents),
+                    "games_per_opponent": config.evaluator.games_per_opponent,
+                    "max_plies": config.evaluator.max_plies,
+                    "poll_s": config.evaluator.poll_s,
+                },
+                role=SERVICE,
+            )
+        )
+    return Program(config.name, tuple(nodes), wd)
