@@ -139,3 +139,45 @@ def assemble_observation(square_logits: jax.Array, field_logits: jax.Array) -> j
     obs = jnp.zeros(squares.shape[:-1] + (OBSERVATION_SIZE,), jnp.int32)
     obs = obs.at[..., :NUM_SQUARES].set(squares)
     return obs.at[..., _FIELD_INDICES].set(fields)
+
+
+def afterstate_squares(squares: jax.Array, action: jax.Array) -> jax.Array:
+    """Board after the mover's own move (before the reply), in the mover's frame.
+
+    Applies the AlphaZero action to the 64 piece ids, with promotions, castling
+    (the rook moves too) and en passant (the passed pawn is removed). The action
+    must be legal for the position; the side to move is not flipped.
+
+    Args:
+      squares: int [B, 64] piece ids of s_t (``obs[:, :64]``).
+      action: int [B] action indices.
+
+    Returns:
+      int32 [B, 64] piece ids after the move.
+    """
+
+    def one(sq, a):
+        sq = sq.astype(jnp.int32)
+        frm, plane = a // NUM_ACTION_PLANES, a % NUM_ACTION_PLANES
+        to = jnp.asarray(_TARGET_OF)[frm, plane]
+        to = jnp.where(to < 0, frm, to)
+        piece = sq[frm]
+        is_pawn, is_king = piece == 1, piece == 6
+        promo = jnp.where(plane >= 64, 2 + (plane - 64) // 3, 5)
+        moved = jnp.where(is_pawn & (to // 8 == 7), promo, piece)
+        ep = is_pawn & (to % 8 != frm % 8) & (sq[to] == 0)
+        out = sq.at[frm].set(0).at[to].set(moved)
+        out = jnp.where(ep, out.at[to - 8].set(0), out)
+        king_side = is_king & (to - frm == 2)
+        queen_side = is_king & (frm - to == 2)
+        out = jnp.where(king_side, out.at[frm + 3].set(0).at[frm + 1].set(4), out)
+        out = jnp.where(queen_side, out.at[frm - 4].set(0).at[frm - 1].set(4), out)
+        return out
+
+    return jax.vmap(one)(squares, action.astype(jnp.int32))
+
+
+def square_planes(squares: jax.Array) -> jax.Array:
+    """int [B, 64] piece ids -> float32 [B, 8, 8, 13] one-hot planes."""
+    sq = squares.reshape(squares.shape[:-1] + (BOARD_SIZE, BOARD_SIZE))
+    return jax.nn.one_hot(sq, NUM_PIECE_CLASSES, dtype=jnp.float32)

@@ -1,0 +1,107 @@
+"""Configs of the chess state VQVAE (stage one), as ml_collections data.
+
+Variants (``--config configs/state_vqvae.py:VARIANT``):
+
+* ``paper``: the paper's appendix: residual stacks of 16 blocks, 256 hiddens,
+  64 bottleneck hiddens; 2 codebooks x 64 codes x 256 dims.
+* ``paper_main_text``: as ``paper`` with the main text's 2 x 128 codes x 64 dims.
+* ``cpu_small``: sized to train a useful model on a 2-core CPU in about an hour
+  (6 blocks x 64 hiddens x 32 bottleneck, global pooling, after-state input
+  planes, 2 x 64 x 64 codes, batch 128, learning rate 1e-3).
+
+All variants: Adam, learning rate decayed by 0.9 every 100k steps (3e-4 except
+``cpu_small``).
+"""
+
+from __future__ import annotations
+
+import ml_collections
+
+SHARED_DATA = "/work/shared/data/chess"
+
+
+def _base() -> ml_collections.ConfigDict:
+    c = ml_collections.ConfigDict()
+    c.seed = 0
+    c.batch_size = 256
+    c.num_steps = 1_000_000
+
+    c.model = ml_collections.ConfigDict()
+    c.model.num_blocks = 16
+    c.model.hidden = 256
+    c.model.bottleneck = 64
+    c.model.global_pooling = False
+    c.model.action_encoding = "plane"  # "plane" (8x8x73 + from/to) or "embedding"
+    c.model.latent_channels = 32
+    c.model.field_head_hidden = 256
+    c.model.afterstate = False  # feed the board after the own move (see networks)
+
+    c.vq = ml_collections.ConfigDict()
+    c.vq.num_codebooks = 2
+    c.vq.num_codes = 64
+    c.vq.code_dim = 256
+    c.vq.beta = 0.25
+    c.vq.decay = 0.99
+    c.vq.epsilon = 1e-5
+    c.vq.dead_threshold = 0.01  # EMA assignments per step below which a code is dead
+    c.vq.restart_count = 1.0  # EMA count given to a restarted code
+    c.vq.kmeans_iters = 0  # >0: k-means initialisation on the first batch
+
+    c.optim = ml_collections.ConfigDict()
+    c.optim.learning_rate = 3e-4
+    c.optim.decay_rate = 0.9
+    c.optim.decay_steps = 100_000
+    c.optim.staircase = True
+    c.optim.grad_clip = 0.0  # 0 disables global-norm clipping
+
+    c.checkpoint_every = 10_000
+    c.keep_checkpoints = 3
+    c.log_every = 100
+    c.eval_every = 10_000
+    c.usage_window = 1_000  # steps over which "fraction of codes used" is counted
+    c.tensorboard = True
+    c.prefetch = 4  # batches prefetched by a background thread (0: none)
+
+    c.data = ml_collections.ConfigDict()
+    c.data.source = "pgn"  # "pgn": in-memory transitions parsed from PGN
+    c.data.train_pgn = f"{SHARED_DATA}/train-00[0-3].pgn.xz"
+    c.data.train_max_games = 0  # 0: all games
+    c.data.valid_pgn = f"{SHARED_DATA}/valid-000.pgn.xz"
+    c.data.valid_max_games = 500
+    c.data.valid_max_samples = 16_384
+    c.data.cache_dir = "/work/data/cache/state_vqvae"  # "" disables the .npz cache
+    return c
+
+
+def get_config(variant: str = "cpu_small") -> ml_collections.ConfigDict:
+    c = _base()
+    if variant == "paper":
+        pass
+    elif variant == "paper_main_text":
+        c.vq.num_codes = 128
+        c.vq.code_dim = 64
+    elif variant == "cpu_small":
+        # Budget: ~1 h on a shared 2-core CPU (~1-1.5 steps/s at batch 128), so a
+        # smaller batch and a higher learning rate than the paper's 3e-4.
+        c.batch_size = 128
+        c.optim.learning_rate = 1e-3
+        c.num_steps = 6_000
+        c.model.num_blocks = 6
+        c.model.hidden = 64
+        c.model.bottleneck = 32
+        c.model.global_pooling = True
+        c.model.latent_channels = 16
+        c.model.field_head_hidden = 128
+        c.model.afterstate = True
+        c.vq.code_dim = 64
+        c.checkpoint_every = 500
+        c.log_every = 50
+        c.eval_every = 1_000
+        c.data.train_pgn = f"{SHARED_DATA}/train-00[23].pgn.xz"
+        c.data.train_max_games = 25_000
+        c.data.valid_max_games = 300
+        c.data.valid_max_samples = 8_192
+    else:
+        raise ValueError(f"unknown state_vqvae config variant {variant!r}")
+    c.variant = variant
+    return c

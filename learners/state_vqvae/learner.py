@@ -1,0 +1,336 @@
+"""Learner of the state VQVAE (stage one of chess training).
+
+Fed by ANY iterator of batch dicts ``{"obs": int32 [B, 72], "action": int32 [B],
+"next_obs": int32 [B, 72]}`` (+ optional ``"mask"`` float32 [B]); see
+``learners.state_vqvae.data`` for in-memory sources and ``adapt_batch``.
+
+``StateVQVAELearner`` holds the model, the optimiser (Adam with exponential
+learning-rate decay) and jitted pure step functions on ``TrainState``. ``train``
+runs a resumable loop: it restores the latest Orbax checkpoint of ``workdir``,
+asks ``make_iterator(start_step)`` for data from that step on, checkpoints every
+``checkpoint_every`` steps, logs TensorBoard scalars and validates periodically.
+All randomness of a step is ``fold_in(PRNGKey(seed), step)``, so with an
+iterator whose batches depend only on the step (``data.random_batches``) a run
+interrupted and resumed reproduces an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from typing import Any
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import ml_collections
+import numpy as np
+import optax
+
+from learners.common.checkpointing import Checkpointer, write_json
+from learners.common.loop import Prefetcher, StepTimer, WindowedUsage
+from learners.common.summary import SummaryWriter
+from networks.state_vqvae import (
+    StateVQVAE,
+    StateVQVAEConfig,
+    reconstruction_loss,
+    reconstruction_metrics,
+)
+from networks.vector_quantizer import VQ_RNG, VQ_STATE, VQConfig
+
+
+@flax.struct.dataclass
+class TrainState:
+    """Everything a resumed run needs.
+
+    Attributes:
+      step: int32 [] number of optimiser steps taken.
+      params: network parameters.
+      vq_state: the ``"vq_state"`` collection (EMA codebooks).
+      opt_state: optax state.
+    """
+
+    step: jax.Array
+    params: Any
+    vq_state: Any
+    opt_state: Any
+
+
+def model_config(config: ml_collections.ConfigDict) -> StateVQVAEConfig:
+    """Network dataclass from the ``model`` and ``vq`` blocks of a config."""
+    return StateVQVAEConfig(
+        num_blocks=config.model.num_blocks,
+        hidden=config.model.hidden,
+        bottleneck=config.model.bottleneck,
+        global_pooling=config.model.global_pooling,
+        action_encoding=config.model.action_encoding,
+        latent_channels=config.model.latent_channels,
+        field_head_hidden=config.model.field_head_hidden,
+        afterstate=config.model.get("afterstate", False),
+        vq=VQConfig(**config.vq.to_dict()),
+    )
+
+
+def learning_rate_schedule(config: ml_collections.ConfigDict) -> optax.Schedule:
+    o = config.optim
+    return optax.exponential_decay(
+        init_value=o.learning_rate,
+        transition_steps=o.decay_steps,
+        decay_rate=o.decay_rate,
+        staircase=o.staircase,
+    )
+
+
+def _to_device_batch(batch: Mapping[str, np.ndarray]) -> dict[str, jax.Array]:
+    out = {
+        "obs": jnp.asarray(batch["obs"], jnp.int32),
+        "action": jnp.asarray(batch["action"], jnp.int32),
+        "next_obs": jnp.asarray(batch["next_obs"], jnp.int32),
+    }
+    if "mask" in batch:
+        out["mask"] = jnp.asarray(batch["mask"], jnp.float32)
+    return out
+
+
+class StateVQVAELearner:
+    """Model + optimiser + jitted steps; ``train`` is the resumable loop."""
+
+    def __init__(self, config: ml_collections.ConfigDict):
+        self.config = config
+        self.network = StateVQVAE(model_config(config))
+        self.schedule = learning_rate_schedule(config)
+        chain = []
+        if config.optim.get("grad_clip", 0.0):
+            chain.append(optax.clip_by_global_norm(config.optim.grad_clip))
+        chain.append(optax.adam(self.schedule))
+        self.optimizer = optax.chain(*chain)
+        self._base_key = jax.random.PRNGKey(config.seed)
+        self.train_step = jax.jit(self._train_step)
+        self.eval_step = jax.jit(self._eval_step)
+
+    # ---------------------------------------------------------------- state
+    def init(self, batch: Mapping[str, np.ndarray]) -> TrainState:
+        """Fresh state; ``batch`` only fixes shapes."""
+        b = _to_device_batch(batch)
+        key = jax.random.fold_in(self._base_key, -1 & 0x7FFFFFFF)
+        variables = self.network.init(
+            {"params": key}, b["obs"], b["action"], b["next_obs"], train=True
+        )
+        params = variables["params"]
+        return TrainState(
+            step=jnp.array(0, jnp.int32),
+            params=params,
+            vq_state=variables[VQ_STATE],
+            opt_state=self.optimizer.init(params),
+        )
+
+    # ---------------------------------------------------------------- steps
+    def _train_step(self, state: TrainState, batch: dict[str, jax.Array]):
+        key = jax.random.fold_in(self._base_key, state.step)
+        weights = batch.get("mask")
+
+        def loss_fn(params):
+            out, updated = self.network.apply(
+                {"params": params, VQ_STATE: state.vq_state},
+                batch["obs"],
+                batch["action"],
+                batch["next_obs"],
+                train=True,
+                mutable=[VQ_STATE],
+                rngs={VQ_RNG: key},
+            )
+            recon = reconstruction_loss(
+                out.square_logits, out.field_logits, batch["next_obs"], weights
+            )
+            return recon + out.vq.commitment_loss, (out, updated, recon)
+
+        (loss, (out, updated, recon)), grads = jax.value_and_grad(loss_fn, has_aux=True)(
+            state.params
+        )
+        updates, opt_state = self.optimizer.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        new_state = TrainState(
+            step=state.step + 1,
+            params=params,
+            vq_state=updated[VQ_STATE],
+            opt_state=opt_state,
+        )
+        metrics = {
+            "loss": loss,
+            "reconstruction_loss": recon,
+            "commitment_loss": out.vq.commitment_loss,
+            "grad_norm": optax.global_norm(grads),
+            "learning_rate": self.schedule(state.step),
+            **reconstruction_metrics(
+                out.square_logits, out.field_logits, batch["next_obs"], weights
+            ),
+            "perplexity": out.vq.perplexity,  # [M]
+            "restarts": out.vq.restarts,  # [M]
+            "counts": out.vq.counts,  # [M, K]
+        }
+        return new_state, metrics
+
+    def _eval_step(self, state: TrainState, batch: dict[str, jax.Array]):
+        out = self.network.apply(
+            {"params": state.params, VQ_STATE: state.vq_state},
+            batch["obs"],
+            batch["action"],
+            batch["next_obs"],
+            train=False,
+        )
+        w = batch.get("mask")
+        w = jnp.ones(batch["obs"].shape[0]) if w is None else w
+        m = reconstruction_metrics(out.square_logits, out.field_logits, batch["next_obs"], w)
+        m["reconstruction_loss"] = reconstruction_loss(
+            out.square_logits, out.field_logits, batch["next_obs"], w
+        )
+        m["commitment_loss"] = out.vq.commitment_loss
+        counts = jnp.sum(
+            jax.nn.one_hot(out.vq.indices, self.config.vq.num_codes) * w[:, None, None], 0
+        )
+        return m, jnp.sum(w), counts
+
+    def evaluate(self, state: TrainState, batches: Iterable[Mapping[str, np.ndarray]]):
+        """Weighted means of the eval metrics plus per-codebook perplexity/usage."""
+        totals: dict[str, float] = {}
+        n = 0.0
+        counts = None
+        for batch in batches:
+            m, w, c = jax.device_get(self.eval_step(state, _to_device_batch(batch)))
+            for k, v in m.items():
+                totals[k] = totals.get(k, 0.0) + float(v) * float(w)
+            n += float(w)
+            counts = c if counts is None else counts + c
+        out = {k: v / max(n, 1.0) for k, v in totals.items()}
+        if counts is not None:
+            p = counts / np.maximum(counts.sum(-1, keepdims=True), 1e-12)
+            ent = -np.sum(np.where(p > 0, p * np.log(np.where(p > 0, p, 1.0)), 0.0), -1)
+            for i in range(counts.shape[0]):
+                out[f"perplexity_{i}"] = float(np.exp(ent[i]))
+                out[f"usage_{i}"] = float(np.mean(counts[i] > 0))
+        out["num_samples"] = n
+        return out
+
+    # ---------------------------------------------------------------- loop
+    def train(
+        self,
+        make_iterator: Callable[[int], Iterator[Mapping[str, np.ndarray]]],
+        workdir: str | None,
+        num_steps: int | None = None,
+        make_valid_batches: Callable[[], Iterable[Mapping[str, np.ndarray]]] | None = None,
+        log_fn: Callable[[str], None] | None = print,
+    ) -> TrainState:
+        """Resumable training loop up to ``num_steps`` (default ``config.num_steps``).
+
+        Args:
+          make_iterator: ``start_step -> iterator of batches`` from that step on.
+          workdir: checkpoints (``workdir/checkpoints``) and logs; None disables both.
+          num_steps: total steps (a resumed run trains only the remaining ones).
+          make_valid_batches: returns one pass of validation batches (optional).
+          log_fn: where progress lines go.
+        """
+        c = self.config
+        num_steps = c.num_steps if num_steps is None else num_steps
+        ckpt = writer = None
+        if workdir:
+            ckpt = Checkpointer(f"{workdir}/checkpoints", c.checkpoint_every, c.keep_checkpoints)
+            writer = SummaryWriter(workdir, tensorboard=c.tensorboard)
+            write_json(f"{workdir}/config.json", c.to_dict())
+        start = ckpt.latest_step() if ckpt is not None else None
+        start = 0 if start is None else int(start)
+        iterator = make_iterator(start)
+        prefetch = c.get("prefetch", 0)
+        if prefetch:
+            iterator = Prefetcher(iterator, prefetch)
+        timer = StepTimer()
+        first = timer.timed_next(iterator)
+        state = self.init(first)
+        if ckpt is not None and start > 0:
+            state = ckpt.restore(state, start)
+            if log_fn:
+                log_fn(f"resumed from step {start}")
+        usage = WindowedUsage(max(1, c.usage_window // max(1, c.log_every)))
+        acc_counts = None
+        acc_restarts = None
+        batch = first
+        step = int(state.step)
+        metrics = None
+        t_log = time.time()
+        while step < num_steps:
+            if batch is None:
+                batch = timer.timed_next(iterator)
+            state, metrics = self.train_step(state, _to_device_batch(batch))
+            batch = None
+            step += 1
+            timer.step_done()
+            counts = metrics["counts"]
+            acc_counts = counts if acc_counts is None else acc_counts + counts
+            r = metrics["restarts"]
+            acc_restarts = r if acc_restarts is None else acc_restarts + r
+            if step % c.log_every == 0 or step == num_steps:
+                m = jax.device_get(metrics)
+                usage.add(jax.device_get(acc_counts))
+                frac = usage.fraction_used()
+                restarts = jax.device_get(acc_restarts)
+                acc_counts = acc_restarts = None
+                scalars = {k: float(v) for k, v in m.items() if np.ndim(v) == 0}
+                for i in range(len(frac)):
+                    scalars[f"perplexity_{i}"] = float(m["perplexity"][i])
+                    scalars[f"usage_{i}"] = float(frac[i])
+                    scalars[f"restarts_{i}"] = float(restarts[i])
+                timing = timer.summary()
+                scalars.update(timing)
+                scalars["samples_per_sec"] = timing["steps_per_sec"] * c.batch_size
+                timer.reset()
+                if writer is not None:
+                    writer.scalars(step, scalars, prefix="train/")
+                if log_fn:
+                    log_fn(
+                        f"step {step} loss {scalars['loss']:.4f} "
+                        f"exact {scalars['exact_match']:.4f} sq_acc {scalars['square_accuracy']:.5f} "
+                        f"usage {[round(float(x), 2) for x in frac]} "
+                        f"ppl {[round(float(x), 1) for x in m['perplexity']]} "
+                        f"steps/s {timing['steps_per_sec']:.2f} wait {timing['data_wait_fraction']:.3f} "
+                        f"({time.time() - t_log:.0f}s)"
+                    )
+                t_log = time.time()
+            if make_valid_batches is not None and (step % c.eval_every == 0 or step == num_steps):
+                t0 = time.perf_counter()
+                v = self.evaluate(state, make_valid_batches())
+                if writer is not None:
+                    writer.scalars(step, v, prefix="valid/")
+                if log_fn:
+                    log_fn(
+                        f"valid step {step}: exact {v['exact_match']:.4f} board {v['board_match']:.4f} "
+                        f"sq_acc {v['square_accuracy']:.5f} "
+                        + " ".join(
+                            f"usage_{i} {v[f'usage_{i}']:.2f} ppl_{i} {v[f'perplexity_{i}']:.1f}"
+                            for i in range(c.vq.num_codebooks)
+                        )
+                    )
+                timer.exclude(time.perf_counter() - t0)  # keep eval out of steps/s
+            if ckpt is not None:
+                ckpt.maybe_save(step, state)
+        if ckpt is not None:
+            ckpt.save(step, state)
+            ckpt.close()
+        if writer is not None:
+            writer.close()
+        if isinstance(iterator, Prefetcher):
+            iterator.close()
+        return state
+
+
+def restore_state(config: ml_collections.ConfigDict, checkpoint_dir: str, step: int | None = None):
+    """(learner, TrainState) restored from ``checkpoint_dir`` (an Orbax manager dir)."""
+    learner = StateVQVAELearner(config)
+    dummy = {
+        "obs": np.zeros((1, 72), np.int32),
+        "action": np.zeros((1,), np.int32),
+        "next_obs": np.zeros((1, 72), np.int32),
+    }
+    target = learner.init(dummy)
+    ckpt = Checkpointer(checkpoint_dir, save_every=0)
+    state = ckpt.restore(target, step)
+    ckpt.close()
+    return learner, state
