@@ -15,9 +15,12 @@ All variants: Adam, learning rate decayed by 0.9 every 100k steps (3e-4 except
 
 from __future__ import annotations
 
+import pathlib
+
 import ml_collections
 
-SHARED_DATA = "/work/shared/data/chess"
+# The shared corpus beside the repository (../shared/data/chess), wherever it is cloned.
+SHARED_DATA = str(pathlib.Path(__file__).resolve().parents[2] / "shared" / "data" / "chess")
 
 
 def _base() -> ml_collections.ConfigDict:
