@@ -18,9 +18,7 @@ from __future__ import annotations
 import argparse
 import functools
 import os
-import platform
 import statistics
-import subprocess
 import sys
 import time
 
@@ -33,6 +31,7 @@ import numpy as np  # noqa: E402
 
 from actors import mcts  # noqa: E402
 from actors.mcts import tree as tree_lib  # noqa: E402
+from bench.machine import describe  # noqa: E402
 
 NUM_ACTIONS = 4672  # 8 x 8 x 73 chess moves
 PLANES = 73
@@ -173,25 +172,10 @@ def timed(fn, *args, repeats):
 
 
 def machine_info():
-    cpu = platform.processor() or "?"
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    try:
-        load = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
-    except OSError:
-        load = "?"
     return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
+        "machine": describe(),
         "jax": jax.__version__,
         "device": str(jax.devices()[0]),
-        "uptime": load,
     }
 
 

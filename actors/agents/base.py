@@ -62,3 +62,15 @@ class Agent(Protocol):
     def new_game(self) -> None: ...
 
     def close(self) -> None: ...
+
+
+class BaseAgent:
+    """No-op ``new_game`` / ``close`` for agents that keep no per-game state."""
+
+    name: str = "agent"
+
+    def new_game(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass

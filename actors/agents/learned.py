@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from actors import mcts
-from actors.agents.base import SearchLimit
+from actors.agents.base import BaseAgent, SearchLimit
 from actors.agents.model_bundle import ModelBundle
 from envs.chess import actions as chess_actions
 from envs.chess import observation as chess_obs
@@ -48,7 +48,7 @@ def _encode(boards: Sequence[chess.Board]) -> tuple[np.ndarray, np.ndarray]:
     return obs, legal
 
 
-class _LearnedAgent:
+class _LearnedAgent(BaseAgent):
     def __init__(self, bundle: ModelBundle, name: str):
         self.bundle = bundle
         self.name = name
@@ -63,12 +63,6 @@ class _LearnedAgent:
 
     def select_moves(self, boards: Sequence[chess.Board]) -> list[chess.Move]:
         raise NotImplementedError
-
-    def new_game(self) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
 
 
 class ImitationAgent(_LearnedAgent):

@@ -126,31 +126,26 @@ class ModelBundle:
         jitted = jax.jit(fn)
         return lambda obs: jitted(self.params, jnp.asarray(obs, jnp.int32))
 
-    def decision_fn(self, params, rng_key, action, state):
-        spec = self.spec
+    def _advance(self, params, step: str, state, token):
+        """(next state, head outputs) after ``step`` ("action_step"/"code_step")."""
 
         def run(m):
-            after = m.action_step(state, action)
-            return after, m.predict(after)
+            nxt = getattr(m, step)(state, token)
+            return nxt, m.predict(nxt)
 
-        after, out = self.network.apply({"params": params}, method=run)
-        return (
-            DecisionRecurrentFnOutput(
-                chance_logits=joint_code_logits(out["code_logits"], spec),
-                afterstate_value=out["value"],
-            ),
-            after,
-        )
+        return self.network.apply({"params": params}, method=run)
+
+    def decision_fn(self, params, rng_key, action, state):
+        after, out = self._advance(params, "action_step", state, action)
+        chance_logits = joint_code_logits(out["code_logits"], self.spec)
+        return DecisionRecurrentFnOutput(
+            chance_logits=chance_logits, afterstate_value=out["value"]
+        ), after
 
     def chance_fn(self, params, rng_key, code, afterstate):
         spec = self.spec
         codes = split_joint_code(code, spec.num_codebooks, spec.codebook_size)
-
-        def run(m):
-            nxt = m.code_step(afterstate, codes)
-            return nxt, m.predict(nxt)
-
-        nxt, out = self.network.apply({"params": params}, method=run)
+        nxt, out = self._advance(params, "code_step", afterstate, codes)
         return (
             ChanceRecurrentFnOutput(
                 action_logits=out["policy_logits"],
@@ -162,11 +157,7 @@ class ModelBundle:
         )
 
     def recurrent_fn(self, params, rng_key, action, state):
-        def run(m):
-            nxt = m.action_step(state, action)
-            return nxt, m.predict(nxt)
-
-        nxt, out = self.network.apply({"params": params}, method=run)
+        nxt, out = self._advance(params, "action_step", state, action)
         return (
             RecurrentFnOutput(
                 reward=out["reward"],

@@ -7,10 +7,10 @@ import threading
 
 import chess
 
-from actors.agents.base import SearchLimit
+from actors.agents.base import BaseAgent, SearchLimit
 
 
-class RandomAgent:
+class RandomAgent(BaseAgent):
     """Picks uniformly among the legal moves (seeded)."""
 
     def __init__(self, seed: int | None = None):
@@ -27,9 +27,3 @@ class RandomAgent:
         if not moves:
             raise ValueError(f"no legal moves in {board.fen()}")
         return self._rng.choice(moves)
-
-    def new_game(self) -> None:
-        pass
-
-    def close(self) -> None:
-        pass

@@ -7,11 +7,11 @@ import threading
 import chess
 import chess.engine
 
-from actors.agents.base import SearchLimit
+from actors.agents.base import BaseAgent, SearchLimit
 from envs.chess.stockfish import StockfishConfig, StockfishEngine
 
 
-class StockfishAgent:
+class StockfishAgent(BaseAgent):
     """Stockfish at a skill level; a ``SearchLimit`` overrides the config's limit."""
 
     def __init__(self, config: StockfishConfig | None = None):
@@ -59,9 +59,6 @@ class StockfishAgent:
         if best.move is None or not board.is_legal(best.move):
             return self.engine.play(board)
         return best.move
-
-    def new_game(self) -> None:
-        pass
 
     def close(self) -> None:
         self.engine.close()
