@@ -357,10 +357,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    config = load_config(args.config)
     try:
+        config = load_config(args.config)
         pairings = pairings_from_config(config)
-    except (ValueError, KeyError, AttributeError) as e:
+    except (OSError, ValueError, KeyError, AttributeError) as e:
         print(f"error: bad suite config {args.config}: {e}", file=sys.stderr)
         return 2
     workers = args.workers if args.workers is not None else config.get("workers", 2)
@@ -389,6 +389,8 @@ def load_config(spec: str):
     path, _, arg = spec.partition(":")
     if not os.path.isfile(path):
         raise FileNotFoundError(f"config file {path!r} not found")
+    if not path.endswith(".py"):
+        raise ValueError(f"config file {path!r} must be a Python file with get_config()")
     module_spec = importlib.util.spec_from_file_location("suite_config", path)
     module = importlib.util.module_from_spec(module_spec)
     module_spec.loader.exec_module(module)

@@ -29,6 +29,19 @@ def _parse_value(text: str):
         return text
 
 
+def _set_field(config, key: str, value) -> None:
+    """Sets an existing (possibly nested) field; unknown names are an error."""
+    node = config
+    *parents, leaf = key.split(".")
+    for i, part in enumerate(parents):
+        if part not in node:
+            raise KeyError(f"unknown config field {'.'.join(parents[: i + 1])!r}")
+        node = node[part]
+    if leaf not in node:
+        raise KeyError(f"unknown config field {key!r}")
+    node[leaf] = value
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--config", required=True, help="FILE.py[:ARG]")
@@ -52,13 +65,17 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
-    config = load_config(args.config)
-    for item in args.set:
-        key, eq, value = item.partition("=")
-        if not eq:
-            parser.error(f"--set {item!r} is not KEY=VALUE")
-        config.update_from_flattened_dict({key: _parse_value(value)})
-    program = build_program(config, tuple(args.stage or STAGES))
+    try:
+        config = load_config(args.config)
+        for item in args.set:
+            key, eq, value = item.partition("=")
+            if not eq:
+                raise ValueError(f"--set {item!r} is not KEY=VALUE")
+            _set_field(config, key, _parse_value(value))
+        program = build_program(config, tuple(args.stage or STAGES))
+    except (OSError, ValueError, KeyError, AttributeError) as e:
+        print(f"error: {args.config}: {e}", file=sys.stderr)
+        return 2
     kwargs = {"address": args.ray_address} if args.launcher == "ray" else {}
     try:
         status = launch(program, args.launcher, **kwargs)

@@ -55,3 +55,10 @@ def test_suite_config_errors():
     dup.pairings = [dup.pairings[0], dup.pairings[0]]
     with pytest.raises(ValueError, match="distinct names"):
         suite.pairings_from_config(dup)
+
+
+def test_suite_cli_reports_bad_config(tmp_path, capsys):
+    assert suite.main(["--config", str(tmp_path / "nope.py"), "--out", str(tmp_path)]) == 2
+    assert "nope.py" in capsys.readouterr().err
+    assert suite.main(["--config", "configs/eval_suites.py:marathon", "--out", str(tmp_path)]) == 2
+    assert "unknown suite" in capsys.readouterr().err

@@ -144,3 +144,14 @@ def test_ray_launcher_restarts_killed_actor(tmp_path):
     assert len(resumes) == 2 and resumes[1]["from"] > 0
     steps = [r["step"] for r in learner if r["event"] == "step"]
     assert steps[-1] == 60 and sorted(set(steps)) == list(range(1, 61))
+
+
+def test_launch_cli_reports_bad_config(tmp_path, capsys):
+    from pipeline import launch
+
+    assert launch.main(["--config", str(tmp_path / "missing.py")]) == 2
+    assert "missing.py" in capsys.readouterr().err
+    assert (
+        launch.main(["--config", "configs/pipeline.py:cpu_small", "--set", "no_such_field=1"]) == 2
+    )
+    assert "no_such_field" in capsys.readouterr().err
