@@ -76,10 +76,9 @@ def decision_edge_to_chance(decision_fn, params, key, action, embedding, num_slo
     )
 
 
-def chance_edge_to_decision(chance_fn, params, key, code, embedding, num_slots, top_k):
-    """Stochastic MuZero: (afterstate, code) -> state (a decision node)."""
-    out, state = chance_fn(params, key, code, embedding)
-    prior, slot_action = slots_from_logits(out.action_logits, num_slots, top_k)
+def _decision_node(prior_logits, out, state, num_slots, top_k) -> NewNode:
+    """A decision node from a recurrent output with prior logits, value, reward, discount."""
+    prior, slot_action = slots_from_logits(prior_logits, num_slots, top_k)
     return NewNode(
         prior=prior.astype(out.value.dtype),
         action=slot_action,
@@ -88,20 +87,18 @@ def chance_edge_to_decision(chance_fn, params, key, code, embedding, num_slots, 
         discount=out.discount,
         embedding=state,
     )
+
+
+def chance_edge_to_decision(chance_fn, params, key, code, embedding, num_slots, top_k):
+    """Stochastic MuZero: (afterstate, code) -> state (a decision node)."""
+    out, state = chance_fn(params, key, code, embedding)
+    return _decision_node(out.action_logits, out, state, num_slots, top_k)
 
 
 def decision_edge_to_decision(recurrent_fn, params, key, action, embedding, num_slots, top_k):
     """MuZero: (state, action) -> state."""
     out, state = recurrent_fn(params, key, action, embedding)
-    prior, slot_action = slots_from_logits(out.prior_logits, num_slots, top_k)
-    return NewNode(
-        prior=prior.astype(out.value.dtype),
-        action=slot_action,
-        value=out.value,
-        reward=out.reward,
-        discount=out.discount,
-        embedding=state,
-    )
+    return _decision_node(out.prior_logits, out, state, num_slots, top_k)
 
 
 def bucket_sizes(batch: int, num_buckets: int) -> tuple[int, ...]:

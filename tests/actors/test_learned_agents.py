@@ -9,24 +9,14 @@ import pytest
 from actors.agents import make_agent
 from actors.agents.random_agent import RandomAgent
 from actors.batched_acting import play_games
-from configs import transition as transition_configs
 from evaluators.match import play_game
 from learners.transition.learner import TransitionLearner
-from tests.learners.test_transition import real_windows
+from tests.learners.test_transition import real_windows, tiny_config
 
 
 def tiny_checkpoint(tmp_path_factory, path: str) -> str:
-    config = transition_configs.make(path, "cpu_small")
-    config.model.update(
-        hidden=8,
-        bottleneck=8,
-        action_blocks=1,
-        code_blocks=1,
-        pred_blocks=1,
-        head_hidden=8,
-        codebook_size=4,
-    )
-    config.unroll_steps = 2
+    config = tiny_config(path, m=2)
+    config.model.update(hidden=8, head_hidden=8)
     config.batch_size = 4
     config.checkpoint_every = 2
     workdir = str(tmp_path_factory.mktemp(path))
