@@ -19,6 +19,9 @@
                                     the final result (alternating sign in the
                                     two-player view)
   policy_mask    float32  [L]       1 for real actions, 0 for padding
+  codes          int32    [L, M]    only with ``num_codebooks=M``: the labelled
+                                    codes k_{t+1} of each step (0 after the end;
+                                    records must come from the labelling job)
   ============== ======== ========= =========================================
 
 * ``transition_dataset``: (s_t, a_t, s_{t+1}) for the state VQVAE. Keys:
@@ -133,7 +136,9 @@ def pack_mask(mask: tf.Tensor) -> tf.Tensor:
     return tf.reduce_sum(bits * weights, axis=-1)
 
 
-def make_window(traj: dict, length: int, start: tf.Tensor, packed: bool = False) -> dict:
+def make_window(
+    traj: dict, length: int, start: tf.Tensor, packed: bool = False, num_codebooks: int = 0
+) -> dict:
     """The window of ``length`` steps of one parsed trajectory from ``start``."""
     num_steps = traj["num_steps"]
     t = start + tf.range(length, dtype=tf.int32)
@@ -158,6 +163,15 @@ def make_window(traj: dict, length: int, start: tf.Tensor, packed: bool = False)
         "policy_mask": tf.cast(valid, tf.float32),
     }
     padding = tf.logical_not(valid)[:, None]
+    if num_codebooks:
+        tf.debugging.assert_equal(
+            traj["num_codebooks"],
+            num_codebooks,
+            message=f"records must be labelled with {num_codebooks} codebooks "
+            "(run the code-labelling job: python -m pipeline.label_codes)",
+        )
+        codes = tf.reshape(tf.gather(traj["codes"], clipped), [length, num_codebooks])
+        window["codes"] = tf.where(padding, 0, codes)
     if packed:
         bits = packed_legal_bits(traj, clipped)
         window["legal_bits"] = tf.where(padding, tf.constant(255, tf.uint8), bits)
@@ -174,6 +188,7 @@ def window_dataset(
     repeat: bool = True,
     packed: bool = False,
     shard: tuple[int, int] | None = None,
+    num_codebooks: int = 0,
 ) -> tf.data.Dataset:
     """Windows (see module docstring), one per trajectory visit, start ~ U[0, T)."""
     trajectories = trajectory_dataset(
@@ -184,13 +199,16 @@ def window_dataset(
 
     def to_window(traj):
         start = tf.random.uniform([], 0, traj["num_steps"], dtype=tf.int32)
-        return make_window(traj, length, start, packed)
+        return make_window(traj, length, start, packed, num_codebooks)
 
     return trajectories.map(to_window, num_parallel_calls=tf.data.AUTOTUNE)
 
 
 def window_signature(
-    length: int = DEFAULT_WINDOW, packed: bool = True, group: int | None = None
+    length: int = DEFAULT_WINDOW,
+    packed: bool = True,
+    group: int | None = None,
+    num_codebooks: int = 0,
 ) -> dict:
     """``tf.TensorSpec`` per key of ``window_dataset`` elements.
 
@@ -207,6 +225,8 @@ def window_signature(
         spec["legal_bits"] = tf.TensorSpec([length, PACKED_ACTIONS], tf.uint8)
     else:
         spec["legal_mask"] = tf.TensorSpec([length, NUM_ACTIONS], tf.bool)
+    if num_codebooks:
+        spec["codes"] = tf.TensorSpec([length, num_codebooks], tf.int32)
     if group is not None:
         spec = {k: tf.TensorSpec([group, *v.shape], v.dtype) for k, v in spec.items()}
     return spec

@@ -41,6 +41,12 @@ meta/termination     bytes   scalar           Termination tag, else derived from
                                               else ``unknown``
 meta/plies           int64   scalar           plies in the whole game
 meta/split           bytes   scalar           ``train`` or ``validation``
+num_codebooks        int64   scalar           M, optional (0 / absent: unlabelled)
+codes                bytes   int16 [T, M]     optional: k_{t+1} = f_enc(s_t, a_t,
+                                              s_{t+1}) per step, written by the
+                                              code-labelling job (s_{T} is
+                                              ``final_observation``)
+codes_source         bytes   scalar           optional: the checkpoint that labelled
 ==================== ======= ================ =====================================
 
 Views. ``single``: one trajectory per colour; step t is the t-th position with
@@ -106,6 +112,8 @@ class Trajectory:
     value_targets: np.ndarray  # float32 [T]
     final_observation: np.ndarray  # uint8 [72]
     meta: GameMeta
+    codes: np.ndarray | None = None  # int16 [T, M]; None when unlabelled
+    codes_source: str = ""
 
     @functools.cached_property
     def _legal(self) -> tuple[np.ndarray, np.ndarray]:
@@ -183,6 +191,13 @@ def serialize(traj: Trajectory) -> bytes:
         "meta/plies": _int(m.plies),
         "meta/split": _bytes(m.split),
     }
+    if traj.codes is not None:
+        codes = np.asarray(traj.codes)
+        if codes.ndim != 2 or codes.shape[0] != traj.num_steps:
+            raise ValueError(f"codes must be [T={traj.num_steps}, M], got {codes.shape}")
+        feature["num_codebooks"] = _int(codes.shape[1])
+        feature["codes"] = _bytes(np.ascontiguousarray(codes, "<i2").tobytes())
+        feature["codes_source"] = _bytes(traj.codes_source)
     return tf.train.Example(features=tf.train.Features(feature=feature)).SerializeToString()
 
 
@@ -220,6 +235,10 @@ def deserialize(record: bytes) -> Trajectory:
     )
     observations = np.frombuffer(b("observations"), np.uint8).reshape(-1, OBSERVATION_SIZE)
     legal_counts = legal_actions = None
+    codes, codes_source = None, ""
+    if "codes" in f:
+        codes = np.frombuffer(b("codes"), "<i2").reshape(-1, i("num_codebooks"))
+        codes_source = s("codes_source")
     if i("legal_stored"):
         legal_counts = np.frombuffer(b("legal_counts"), np.uint8)
         legal_actions = np.frombuffer(b("legal_actions"), "<i2")
@@ -235,6 +254,8 @@ def deserialize(record: bytes) -> Trajectory:
         value_targets=np.frombuffer(b("value_targets"), "<f4"),
         final_observation=np.frombuffer(b("final_observation"), np.uint8),
         meta=meta,
+        codes=codes,
+        codes_source=codes_source,
     )
 
 
@@ -272,6 +293,8 @@ def tf_feature_spec() -> dict:
     spec["color"] = tf.io.FixedLenFeature([], tf.int64)
     spec["num_steps"] = tf.io.FixedLenFeature([], tf.int64)
     spec["legal_stored"] = tf.io.FixedLenFeature([], tf.int64)
+    spec["codes"] = tf.io.FixedLenFeature([], tf.string, default_value=b"")
+    spec["num_codebooks"] = tf.io.FixedLenFeature([], tf.int64, default_value=0)
     return spec
 
 
@@ -282,7 +305,8 @@ def tf_parse(record):
     int32 [], observations uint8 [T, 72], actions int32 [T], legal_stored bool
     [], legal_counts int32 [T], legal_actions int32 [sum] (both empty when not
     stored: ``beam_jobs.readers`` rebuilds the steps it needs), rewards float32
-    [T], value_targets float32 [T], final_observation uint8 [72].
+    [T], value_targets float32 [T], final_observation uint8 [72], num_codebooks
+    int32 [] (0 when unlabelled) and codes int32 [T, M] (empty when unlabelled).
     """
     import tensorflow as tf
 
@@ -290,6 +314,7 @@ def tf_parse(record):
     observations = tf.reshape(
         tf.io.decode_raw(raw["observations"], tf.uint8), [-1, OBSERVATION_SIZE]
     )
+    num_codebooks = tf.cast(raw["num_codebooks"], tf.int32)
 
     return {
         "game_id": raw["game_id"],
@@ -305,6 +330,11 @@ def tf_parse(record):
         "value_targets": tf.io.decode_raw(raw["value_targets"], tf.float32),
         "final_observation": tf.reshape(
             tf.io.decode_raw(raw["final_observation"], tf.uint8), [OBSERVATION_SIZE]
+        ),
+        "num_codebooks": num_codebooks,
+        "codes": tf.reshape(
+            tf.cast(tf.io.decode_raw(raw["codes"], tf.int16), tf.int32),
+            [-1, tf.maximum(num_codebooks, 1)],
         ),
     }
 

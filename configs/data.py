@@ -40,6 +40,7 @@ def get_config() -> ml_collections.ConfigDict:
             "train_records": "/work/data/chess/single/train/trajectories-*.tfrecord.gz",
             "validation_records": "/work/data/chess/single/validation/trajectories-*.tfrecord.gz",
             "length": 10,  # agent steps per window (the paper's L)
+            "num_codebooks": 0,  # > 0: windows carry the labelled codes (VQ paths)
             "shuffle_buffer": 1024,
             "seed": 0,
         }

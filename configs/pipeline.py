@@ -31,10 +31,17 @@ def get_config(arg: str = "cpu_small") -> ml_collections.ConfigDict:
             overrides=ml_collections.ConfigDict({}),
         )
     )
+    c.labelling = ml_collections.ConfigDict(
+        dict(
+            # used when the state_vqvae stage is not part of the run
+            checkpoint="pretrained/state_vqvae_cpu_small" if small else "runs/state_vqvae_paper",
+            beam_args=[],
+        )
+    )
     c.transition = ml_collections.ConfigDict(
         dict(
-            config_name=f"muzero_single_player_{arg}",
-            records=c.train_records,
+            config_name=f"vq_hybrid_{arg}",
+            records="",  # "": the labelled records (VQ paths) or train_records
             unroll_steps=10,
             num_steps=None,
             overrides=ml_collections.ConfigDict({}),

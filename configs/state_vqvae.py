@@ -8,6 +8,16 @@ Variants (``--config configs/state_vqvae.py:VARIANT``):
 * ``cpu_small``: sized to train a useful model on a 2-core CPU in about an hour
   (6 blocks x 64 hiddens x 32 bottleneck, global pooling, after-state input
   planes, 2 x 64 x 64 codes, batch 128, learning rate 1e-3).
+* ``paper_factorised`` / ``cpu_small_factorised``: ``paper`` / ``cpu_small`` plus
+  the agent latent set of the VQPure path (``agent_vq``: 2 codebooks x 64 codes,
+  code_dim as the env set) and the action decoder; the decoder of s_{t+1} then
+  no longer sees a_t. The agent encoder and action decoder have
+  ``model.agent_num_blocks`` residual blocks (16 for paper, 3 for cpu_small).
+
+Whether a config is factorised: it has a non-None ``agent_vq`` block
+(``config.get("agent_vq") is not None``); env codebooks ``vq.num_codebooks``,
+agent codebooks ``agent_vq.num_codebooks``. Non-factorised variants have no
+``agent_vq`` key at all (so old ``config.json`` files load unchanged).
 
 All variants: Adam, learning rate decayed by 0.9 every 100k steps (3e-4 except
 ``cpu_small``).
@@ -28,6 +38,7 @@ def _base() -> ml_collections.ConfigDict:
     c.seed = 0
     c.batch_size = 256
     c.num_steps = 1_000_000
+    c.init_from = ""  # a state VQVAE run/pretrained dir: warm start from its matching arrays
 
     c.model = ml_collections.ConfigDict()
     c.model.num_blocks = 16
@@ -76,14 +87,27 @@ def _base() -> ml_collections.ConfigDict:
     return c
 
 
+def _add_agent_set(c: ml_collections.ConfigDict, agent_num_blocks: int) -> None:
+    """Turns ``c`` into the factorised model: agent set of 2 x 64 codes, env code_dim."""
+    c.agent_vq = ml_collections.ConfigDict(c.vq.to_dict())
+    c.agent_vq.num_codebooks = 2
+    c.agent_vq.num_codes = 64
+    c.model.agent_num_blocks = agent_num_blocks
+    c.action_loss_weight = 1.0  # weight of the action cross entropy in the loss
+
+
 def get_config(variant: str = "cpu_small") -> ml_collections.ConfigDict:
     c = _base()
-    if variant == "paper":
+    factorised = variant.endswith("_factorised")
+    base_variant = variant.removesuffix("_factorised")
+    if factorised and base_variant not in ("paper", "cpu_small"):
+        raise ValueError(f"unknown state_vqvae config variant {variant!r}")
+    if base_variant == "paper":
         pass
-    elif variant == "paper_main_text":
+    elif base_variant == "paper_main_text":
         c.vq.num_codes = 128
         c.vq.code_dim = 64
-    elif variant == "cpu_small":
+    elif base_variant == "cpu_small":
         # Budget: ~1 h on a shared 2-core CPU (~1-1.5 steps/s at batch 128), so a
         # smaller batch and a higher learning rate than the paper's 3e-4.
         c.batch_size = 128
@@ -106,5 +130,7 @@ def get_config(variant: str = "cpu_small") -> ml_collections.ConfigDict:
         c.data.valid_max_samples = 8_192
     else:
         raise ValueError(f"unknown state_vqvae config variant {variant!r}")
+    if factorised:
+        _add_agent_set(c, agent_num_blocks=c.model.num_blocks if base_variant == "paper" else 3)
     c.variant = variant
     return c

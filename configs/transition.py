@@ -63,18 +63,38 @@ def make(path: str, scale: str, steps: int | None = None) -> ml_collections.Conf
     c.num_steps = steps or (
         (400_000 if path == "vq_pure" else 200_000) if scale == "paper" else 20_000
     )
-    c.max_train_seconds = 0.0  # > 0: stop after this wall-clock budget (fair comparisons)
+    c.max_train_seconds = 0.0  # > 0: stop after this budget in this run (fair comparisons)
+    # "wall": seconds of wall clock; "process": CPU seconds of the learner process
+    # (fair between variants trained while the machine is shared).
+    c.budget_clock = "wall"
     c.loss = ml_collections.ConfigDict(dict(value_weight=1.0, reward_weight=1.0))
     c.optim = ml_collections.ConfigDict(
         dict(
-            learning_rate=3e-4, decay_steps=100_000, decay_rate=0.9, staircase=False, grad_clip=1.0
+            learning_rate=3e-4 if scale == "paper" else 1e-3,  # cpu_small: short budgets
+            decay_steps=100_000,
+            decay_rate=0.9,
+            staircase=False,
+            grad_clip=1.0,
         )
     )
     c.checkpoint_every = 5_000 if scale == "paper" else 500
     c.log_every = 100 if scale == "paper" else 50
     c.eval_every = 5_000 if scale == "paper" else 1_000
     c.eval_batches = 20
-    c.data = ml_collections.ConfigDict(dict(train_records="", valid_records="", prefetch=4))
+    view = "two" if path == "muzero_two_player" else "single"
+    labelled = "labelled/" if path.startswith("vq_") else ""
+    c.data = ml_collections.ConfigDict(
+        dict(
+            # Globs of trajectory TFRecords (beam_jobs.pgn_to_tfrecord; VQ paths need
+            # the code-labelled copy written by pipeline.label_codes).
+            train_records=f"/work/data/chess/{view}/{labelled}train/trajectories-*.tfrecord.gz",
+            valid_records=f"/work/data/chess/{view}/{labelled}validation/"
+            "trajectories-*.tfrecord.gz",
+            valid_windows=2048,  # fixed validation windows (sampled once, seed 0)
+            shuffle_buffer=2048,
+            prefetch=4,
+        )
+    )
     return c
 
 

@@ -22,6 +22,9 @@ Writes ``DIR/report.json`` and plots (``per_square_accuracy.png``,
   ``reply_determined``: the decoded board (squares) equals the board after the
   true reply, i.e. the code pinned down the opponent's move;
   ``decoded_is_legal_reply``: it equals the board after *some* legal reply.
+* factorised models (config ``agent_vq``) also get ``action_accuracy`` (the
+  action decoder's arg-max from s_t and the agent code equals a_t) and
+  ``agent_codebooks`` (perplexity/usage/counts per agent codebook).
 """
 
 from __future__ import annotations
@@ -56,7 +59,10 @@ def resolve_checkpoint(path: str) -> tuple[ml_collections.ConfigDict, str]:
 
 
 def _predict(learner, state, transitions, batch_size):
-    """Decoded observations int32 [N, 72] and codes int32 [N, M]."""
+    """Decoded observations int32 [N, 72], env codes int32 [N, M_e] and, for a
+    factorised model, agent codes int32 [N, M_a] and predicted actions int32 [N]
+    (else None, None)."""
+    factorised = learner.network.config.factorised
 
     @jax.jit
     def fwd(batch):
@@ -67,16 +73,35 @@ def _predict(learner, state, transitions, batch_size):
             batch["next_obs"],
             train=False,
         )
-        return cs.assemble_observation(out.square_logits, out.field_logits), out.vq.indices
+        decoded = cs.assemble_observation(out.square_logits, out.field_logits)
+        if not factorised:
+            return decoded, out.vq.indices
+        actions = jnp.argmax(out.action_logits, -1).astype(jnp.int32)
+        return decoded, out.vq.indices, out.agent_vq.indices, actions
 
-    decoded, codes = [], []
+    parts = []
     n = len(transitions)
     for batch in data_lib.sequential_batches(transitions, batch_size):
         b = {k: jnp.asarray(batch[k]) for k in data_lib.BATCH_KEYS}
-        d, c = jax.device_get(fwd(b))
-        decoded.append(d)
-        codes.append(c)
-    return np.concatenate(decoded)[:n], np.concatenate(codes)[:n]
+        parts.append(jax.device_get(fwd(b)))
+    out = [np.concatenate(p)[:n] for p in zip(*parts, strict=True)]
+    return tuple(out) if factorised else (out[0], out[1], None, None)
+
+
+def _codebook_stats(codes: np.ndarray, num_codes: int) -> list[dict]:
+    stats = []
+    for m in range(codes.shape[1]):
+        counts = np.bincount(codes[:, m], minlength=num_codes)
+        p = counts / counts.sum()
+        ent = -np.sum(p[p > 0] * np.log(p[p > 0]))
+        stats.append(
+            {
+                "perplexity": float(np.exp(ent)),
+                "usage": float(np.mean(counts > 0)),
+                "counts": counts.tolist(),
+            }
+        )
+    return stats
 
 
 def reply_metrics(transitions, decoded: np.ndarray, num: int, seed: int = 0) -> dict:
@@ -111,7 +136,7 @@ def reply_metrics(transitions, decoded: np.ndarray, num: int, seed: int = 0) -> 
 
 def compute_report(learner, state, transitions, batch_size=1024, reply_samples=5000) -> dict:
     config = learner.config
-    decoded, codes = _predict(learner, state, transitions, batch_size)
+    decoded, codes, agent_codes, pred_actions = _predict(learner, state, transitions, batch_size)
     true = transitions.next_obs.astype(np.int32)
     true_fields = np.asarray(cs.field_targets(jnp.asarray(true)))
     dec_fields = decoded[:, [s.index for s in cs.FIELD_SPECS]]
@@ -124,20 +149,12 @@ def compute_report(learner, state, transitions, batch_size=1024, reply_samples=5
         "field_accuracy": {s.name: float(fl_ok[:, i].mean()) for i, s in enumerate(cs.FIELD_SPECS)},
         "board_match": float(sq_ok.all(1).mean()),
         "exact_match": float((sq_ok.all(1) & fl_ok.all(1)).mean()),
-        "codebooks": [],
+        "codebooks": _codebook_stats(codes, config.vq.num_codes),
         "distinct_codes": int(len({tuple(c) for c in codes.tolist()})),
     }
-    for m in range(config.vq.num_codebooks):
-        counts = np.bincount(codes[:, m], minlength=config.vq.num_codes)
-        p = counts / counts.sum()
-        ent = -np.sum(p[p > 0] * np.log(p[p > 0]))
-        report["codebooks"].append(
-            {
-                "perplexity": float(np.exp(ent)),
-                "usage": float(np.mean(counts > 0)),
-                "counts": counts.tolist(),
-            }
-        )
+    if agent_codes is not None:
+        report["action_accuracy"] = float(np.mean(pred_actions == transitions.action))
+        report["agent_codebooks"] = _codebook_stats(agent_codes, config.agent_vq.num_codes)
     if reply_samples:
         report.update(reply_metrics(transitions, decoded, reply_samples))
     return report

@@ -122,6 +122,17 @@ def action_planes(action: jax.Array) -> jax.Array:
     return jnp.concatenate([az, extra], axis=-1)
 
 
+def action_squares(action: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """int [B] action indices -> (from-square int32 [B], to-square int32 [B]).
+
+    Squares in the mover's frame (``rank * 8 + file``); the to-square is -1 for
+    an index that points off the board.
+    """
+    action = action.astype(jnp.int32)
+    from_sq, plane = action // NUM_ACTION_PLANES, action % NUM_ACTION_PLANES
+    return from_sq, jnp.asarray(_TARGET_OF)[from_sq, plane]
+
+
 def split_field_logits(field_logits: jax.Array) -> list[jax.Array]:
     """[B, 123] concatenated logits -> list of 8 arrays [B, num_classes_i]."""
     return [field_logits[..., FIELD_OFFSETS[i] : FIELD_OFFSETS[i + 1]] for i in range(NUM_FIELDS)]

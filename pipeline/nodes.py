@@ -8,6 +8,8 @@ kwargs are JSON data so the same node runs as a local process or a Ray actor.
   and when stopped. A restarted server restores the latest checkpoint.
 * ``feeder_node``: streams windows from the TFRecords into the table (one
   shard of the records per feeder worker).
+* ``code_labelling_node``: the Beam labelling job between the stages (skipped
+  when its output already holds codes from the same checkpoint step).
 * ``learner_node``: one learner stage trained from Reverb batches, resuming from
   its own Orbax checkpoints.
 * ``continuous_evaluator_node`` lives in ``evaluators.continuous``.
@@ -190,6 +192,30 @@ def state_vqvae_learner_node(
     learner.train(
         make_iterator, workdir, num_steps=num_steps, make_valid_batches=make_valid, log_fn=log.info
     )
+
+
+def code_labelling_node(
+    ctx, checkpoint: str, records: list[str], output_dir: str, beam_args: list | None = None
+) -> None:
+    """Labels ``records`` with the state VQVAE at ``checkpoint`` into ``output_dir``."""
+    import json
+    import os
+
+    from learners.state_vqvae.encoding import CodeLabeller
+    from pipeline import label_codes
+
+    source = CodeLabeller(checkpoint).load().source
+    summary = os.path.join(output_dir, "labelling.json")
+    if os.path.exists(summary):
+        with open(summary) as f:
+            if json.load(f).get("labeller") == source:
+                log.info("%s already labelled by %s; nothing to do", output_dir, source)
+                return
+    log.info("labelling %s with %s into %s", records, source, output_dir)
+    argv = ["--checkpoint", checkpoint, "--output_dir", output_dir, "--overwrite"]
+    for pattern in records:
+        argv += ["--records", pattern]
+    label_codes.run(argv + list(beam_args or []))
 
 
 def transition_learner_node(

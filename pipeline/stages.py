@@ -1,8 +1,10 @@
 """The chess program: which nodes each stage runs, built from a pipeline config.
 
 Stages, in order: ``state_vqvae`` (replay server + feeders over the raw
-trajectories + the state-VQVAE learner), ``transition`` (its own replay server
-and feeders + the transition learner), and a continuous ``evaluator`` watching the
+trajectories + the state-VQVAE learner), ``labelling`` (the Beam job that adds
+the trained encoder's codes to the trajectories; only for VQ planning paths),
+``transition`` (its own replay server and feeders over the labelled records +
+the transition learner), and a continuous ``evaluator`` watching the
 transition learner's checkpoints. ``build_program(config, stages)`` keeps only
 the named stages (their services included).
 """
@@ -15,14 +17,19 @@ import ml_collections
 
 from pipeline.program import JOB, SERVICE, NodeSpec, Program
 
-STAGES = ("state_vqvae", "transition", "evaluator")
+STAGES = ("state_vqvae", "labelling", "transition", "evaluator")
 
 
 def _replay_nodes(
-    prefix: str, config, records: str, window_length: int, after: tuple[str, ...]
+    prefix: str,
+    config,
+    records: str,
+    window_length: int,
+    after: tuple[str, ...],
+    num_codebooks: int = 0,
 ) -> list[NodeSpec]:
     data = {
-        "windows": {"length": window_length},
+        "windows": {"length": window_length, "num_codebooks": num_codebooks},
         "replay": {
             "rate_limiter": {"min_size_to_sample": config.replay_min_size},
             "max_size": config.replay_max_size,
@@ -87,9 +94,43 @@ def build_program(config: ml_collections.ConfigDict, stages: tuple[str, ...] = S
             )
         )
     after = ("state_vqvae_learner",) if "state_vqvae" in stages else ()
+    from configs import transition as transition_configs
+
+    tcfg = transition_configs.get_config(config.transition.config_name)
+    num_codebooks = tcfg.model.num_codebooks
+    labelled = os.path.join(wd, "labelled")
+    records = config.transition.records
+    if num_codebooks and not records:
+        records = f"{labelled}/train/trajectories-*.tfrecord.gz"
+    if "labelling" in stages and num_codebooks:
+        checkpoint = (
+            os.path.join(wd, "state_vqvae")
+            if "state_vqvae" in stages
+            else config.labelling.checkpoint
+        )
+        nodes.append(
+            NodeSpec(
+                "code_labeller",
+                "pipeline.nodes:code_labelling_node",
+                {
+                    "checkpoint": checkpoint,
+                    "records": [config.train_records, config.valid_records],
+                    "output_dir": labelled,
+                    "beam_args": list(config.labelling.beam_args),
+                },
+                role=JOB,
+                after=after,
+            )
+        )
+        after = ("code_labeller",)
     if "transition" in stages:
         replay, data = _replay_nodes(
-            "transition", config, config.transition.records, config.transition.unroll_steps, after
+            "transition",
+            config,
+            records or config.train_records,
+            config.transition.unroll_steps,
+            after,
+            num_codebooks,
         )
         nodes += replay
         nodes.append(

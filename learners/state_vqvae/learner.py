@@ -12,6 +12,12 @@ asks ``make_iterator(start_step)`` for data from that step on, checkpoints every
 All randomness of a step is ``fold_in(PRNGKey(seed), step)``, so with an
 iterator whose batches depend only on the step (``data.random_batches``) a run
 interrupted and resumed reproduces an uninterrupted one.
+
+A config with an ``agent_vq`` block trains the factorised model (agent latent
+set + action decoder, see ``networks.state_vqvae``): the loss adds the action
+cross entropy (times ``action_loss_weight``, default 1) and the agent
+quantiser's commitment loss, and ``action_accuracy`` / ``agent_perplexity_i`` /
+``agent_usage_i`` / ``agent_restarts_i`` are logged next to the env-set metrics.
 """
 
 from __future__ import annotations
@@ -33,6 +39,8 @@ from learners.common.summary import SummaryWriter
 from networks.state_vqvae import (
     StateVQVAE,
     StateVQVAEConfig,
+    action_accuracy,
+    action_loss,
     reconstruction_loss,
     reconstruction_metrics,
 )
@@ -57,7 +65,11 @@ class TrainState:
 
 
 def model_config(config: ml_collections.ConfigDict) -> StateVQVAEConfig:
-    """Network dataclass from the ``model`` and ``vq`` blocks of a config."""
+    """Network dataclass from the ``model``, ``vq`` (and ``agent_vq``) blocks of a config.
+
+    ``agent_vq`` absent or None: the non-factorised model.
+    """
+    agent_vq = config.get("agent_vq")
     return StateVQVAEConfig(
         num_blocks=config.model.num_blocks,
         hidden=config.model.hidden,
@@ -68,7 +80,20 @@ def model_config(config: ml_collections.ConfigDict) -> StateVQVAEConfig:
         field_head_hidden=config.model.field_head_hidden,
         afterstate=config.model.get("afterstate", False),
         vq=VQConfig(**config.vq.to_dict()),
+        agent_vq=None if agent_vq is None else VQConfig(**agent_vq.to_dict()),
+        agent_num_blocks=config.model.get("agent_num_blocks"),
     )
+
+
+def _usage_from_counts(counts: np.ndarray, prefix: str = "") -> dict[str, float]:
+    """Per-codebook ``{prefix}perplexity_i`` and ``{prefix}usage_i`` of counts [M, K]."""
+    p = counts / np.maximum(counts.sum(-1, keepdims=True), 1e-12)
+    ent = -np.sum(np.where(p > 0, p * np.log(np.where(p > 0, p, 1.0)), 0.0), -1)
+    out = {}
+    for i in range(counts.shape[0]):
+        out[f"{prefix}perplexity_{i}"] = float(np.exp(ent[i]))
+        out[f"{prefix}usage_{i}"] = float(np.mean(counts[i] > 0))
+    return out
 
 
 def learning_rate_schedule(config: ml_collections.ConfigDict) -> optax.Schedule:
@@ -97,7 +122,9 @@ class StateVQVAELearner:
 
     def __init__(self, config: ml_collections.ConfigDict):
         self.config = config
-        self.network = StateVQVAE(model_config(config))
+        self.model_config = model_config(config)
+        self.factorised = self.model_config.factorised
+        self.network = StateVQVAE(self.model_config)
         self.schedule = learning_rate_schedule(config)
         chain = []
         if config.optim.get("grad_clip", 0.0):
@@ -124,6 +151,39 @@ class StateVQVAELearner:
             opt_state=self.optimizer.init(params),
         )
 
+    def warm_start(self, state: TrainState, checkpoint: str) -> tuple[TrainState, list[str]]:
+        """Copies every parameter / codebook array of ``checkpoint`` (another state
+        VQVAE, e.g. the non-factorised one) whose path and shape match; the rest
+        keeps its fresh initialisation. Returns the new state (fresh optimiser
+        state, step 0) and the '/'-joined paths of the copied top-level modules."""
+        from learners.state_vqvae.encoding import resolve_checkpoint
+
+        config, manager_dir = resolve_checkpoint(checkpoint)
+        _, source = restore_state(config, manager_dir)
+        copied: set[str] = set()
+
+        def merge(tree, src):
+            found = {
+                jax.tree_util.keystr(path): leaf
+                for path, leaf in jax.tree_util.tree_flatten_with_path(src)[0]
+            }
+
+            def take(path, leaf):
+                other = found.get(jax.tree_util.keystr(path))
+                if other is None or np.shape(other) != np.shape(leaf):
+                    return leaf
+                copied.add(jax.tree_util.keystr(path[:2]))
+                return jnp.asarray(other, dtype=jnp.asarray(leaf).dtype)
+
+            return jax.tree_util.tree_map_with_path(take, tree)
+
+        params = merge(state.params, source.params)
+        vq_state = merge(state.vq_state, source.vq_state)
+        if not copied:
+            raise ValueError(f"init_from {checkpoint!r}: no parameter matches this model")
+        new = state.replace(params=params, vq_state=vq_state, opt_state=self.optimizer.init(params))
+        return new, sorted(copied)
+
     # ---------------------------------------------------------------- steps
     def _train_step(self, state: TrainState, batch: dict[str, jax.Array]):
         key = jax.random.fold_in(self._base_key, state.step)
@@ -142,9 +202,15 @@ class StateVQVAELearner:
             recon = reconstruction_loss(
                 out.square_logits, out.field_logits, batch["next_obs"], weights
             )
-            return recon + out.vq.commitment_loss, (out, updated, recon)
+            loss = recon + out.vq.commitment_loss
+            act = jnp.zeros(())
+            if self.factorised:
+                act = action_loss(out.action_logits, batch["action"], weights)
+                w_act = self.config.get("action_loss_weight", 1.0)
+                loss = loss + w_act * act + out.agent_vq.commitment_loss
+            return loss, (out, updated, recon, act)
 
-        (loss, (out, updated, recon)), grads = jax.value_and_grad(loss_fn, has_aux=True)(
+        (loss, (out, updated, recon, act)), grads = jax.value_and_grad(loss_fn, has_aux=True)(
             state.params
         )
         updates, opt_state = self.optimizer.update(grads, state.opt_state, state.params)
@@ -168,6 +234,17 @@ class StateVQVAELearner:
             "restarts": out.vq.restarts,  # [M]
             "counts": out.vq.counts,  # [M, K]
         }
+        if self.factorised:
+            metrics.update(
+                {
+                    "action_loss": act,
+                    "action_accuracy": action_accuracy(out.action_logits, batch["action"], weights),
+                    "agent_commitment_loss": out.agent_vq.commitment_loss,
+                    "agent_perplexity": out.agent_vq.perplexity,  # [M_a]
+                    "agent_restarts": out.agent_vq.restarts,  # [M_a]
+                    "agent_counts": out.agent_vq.counts,  # [M_a, K_a]
+                }
+            )
         return new_state, metrics
 
     def _eval_step(self, state: TrainState, batch: dict[str, jax.Array]):
@@ -185,13 +262,26 @@ class StateVQVAELearner:
             out.square_logits, out.field_logits, batch["next_obs"], w
         )
         m["commitment_loss"] = out.vq.commitment_loss
-        counts = jnp.sum(
-            jax.nn.one_hot(out.vq.indices, self.config.vq.num_codes) * w[:, None, None], 0
-        )
+
+        def weighted_counts(indices, num_codes):
+            return jnp.sum(jax.nn.one_hot(indices, num_codes) * w[:, None, None], 0)
+
+        counts = {"env": weighted_counts(out.vq.indices, self.config.vq.num_codes)}
+        if self.factorised:
+            m["action_loss"] = action_loss(out.action_logits, batch["action"], w)
+            m["action_accuracy"] = action_accuracy(out.action_logits, batch["action"], w)
+            m["agent_commitment_loss"] = out.agent_vq.commitment_loss
+            counts["agent"] = weighted_counts(
+                out.agent_vq.indices, self.model_config.agent_vq.num_codes
+            )
         return m, jnp.sum(w), counts
 
     def evaluate(self, state: TrainState, batches: Iterable[Mapping[str, np.ndarray]]):
-        """Weighted means of the eval metrics plus per-codebook perplexity/usage."""
+        """Weighted means of the eval metrics plus per-codebook perplexity/usage.
+
+        Env codebooks: ``perplexity_i`` / ``usage_i``; agent codebooks (factorised):
+        ``agent_perplexity_i`` / ``agent_usage_i``.
+        """
         totals: dict[str, float] = {}
         n = 0.0
         counts = None
@@ -200,14 +290,12 @@ class StateVQVAELearner:
             for k, v in m.items():
                 totals[k] = totals.get(k, 0.0) + float(v) * float(w)
             n += float(w)
-            counts = c if counts is None else counts + c
+            counts = c if counts is None else {k: counts[k] + c[k] for k in counts}
         out = {k: v / max(n, 1.0) for k, v in totals.items()}
         if counts is not None:
-            p = counts / np.maximum(counts.sum(-1, keepdims=True), 1e-12)
-            ent = -np.sum(np.where(p > 0, p * np.log(np.where(p > 0, p, 1.0)), 0.0), -1)
-            for i in range(counts.shape[0]):
-                out[f"perplexity_{i}"] = float(np.exp(ent[i]))
-                out[f"usage_{i}"] = float(np.mean(counts[i] > 0))
+            out.update(_usage_from_counts(counts["env"]))
+            if "agent" in counts:
+                out.update(_usage_from_counts(counts["agent"], "agent_"))
         out["num_samples"] = n
         return out
 
@@ -249,9 +337,14 @@ class StateVQVAELearner:
             state = ckpt.restore(state, start)
             if log_fn:
                 log_fn(f"resumed from step {start}")
-        usage = WindowedUsage(max(1, c.usage_window // max(1, c.log_every)))
-        acc_counts = None
-        acc_restarts = None
+        elif c.get("init_from"):
+            state, copied = self.warm_start(state, c.init_from)
+            if log_fn:
+                log_fn(f"warm start from {c.init_from}: copied {', '.join(copied)}")
+        usage_len = max(1, c.usage_window // max(1, c.log_every))
+        usage = WindowedUsage(usage_len)
+        agent_usage = WindowedUsage(usage_len)
+        acc_counts = acc_restarts = acc_agent_counts = acc_agent_restarts = None
         batch = first
         step = int(state.step)
         metrics = None
@@ -267,6 +360,10 @@ class StateVQVAELearner:
             acc_counts = counts if acc_counts is None else acc_counts + counts
             r = metrics["restarts"]
             acc_restarts = r if acc_restarts is None else acc_restarts + r
+            if self.factorised:
+                ac, ar = metrics["agent_counts"], metrics["agent_restarts"]
+                acc_agent_counts = ac if acc_agent_counts is None else acc_agent_counts + ac
+                acc_agent_restarts = ar if acc_agent_restarts is None else acc_agent_restarts + ar
             if step % c.log_every == 0 or step == num_steps:
                 m = jax.device_get(metrics)
                 usage.add(jax.device_get(acc_counts))
@@ -278,6 +375,21 @@ class StateVQVAELearner:
                     scalars[f"perplexity_{i}"] = float(m["perplexity"][i])
                     scalars[f"usage_{i}"] = float(frac[i])
                     scalars[f"restarts_{i}"] = float(restarts[i])
+                agent_note = ""
+                if self.factorised:
+                    agent_usage.add(jax.device_get(acc_agent_counts))
+                    afrac = agent_usage.fraction_used()
+                    arestarts = jax.device_get(acc_agent_restarts)
+                    acc_agent_counts = acc_agent_restarts = None
+                    for i in range(len(afrac)):
+                        scalars[f"agent_perplexity_{i}"] = float(m["agent_perplexity"][i])
+                        scalars[f"agent_usage_{i}"] = float(afrac[i])
+                        scalars[f"agent_restarts_{i}"] = float(arestarts[i])
+                    agent_note = (
+                        f"act_acc {scalars['action_accuracy']:.4f} "
+                        f"agent_usage {[round(float(x), 2) for x in afrac]} "
+                        f"agent_ppl {[round(float(x), 1) for x in m['agent_perplexity']]} "
+                    )
                 timing = timer.summary()
                 scalars.update(timing)
                 scalars["samples_per_sec"] = timing["steps_per_sec"] * c.batch_size
@@ -290,6 +402,7 @@ class StateVQVAELearner:
                         f"exact {scalars['exact_match']:.4f} sq_acc {scalars['square_accuracy']:.5f} "
                         f"usage {[round(float(x), 2) for x in frac]} "
                         f"ppl {[round(float(x), 1) for x in m['perplexity']]} "
+                        f"{agent_note}"
                         f"steps/s {timing['steps_per_sec']:.2f} wait {timing['data_wait_fraction']:.3f} "
                         f"({time.time() - t_log:.0f}s)"
                     )
@@ -306,6 +419,16 @@ class StateVQVAELearner:
                         + " ".join(
                             f"usage_{i} {v[f'usage_{i}']:.2f} ppl_{i} {v[f'perplexity_{i}']:.1f}"
                             for i in range(c.vq.num_codebooks)
+                        )
+                        + (
+                            f" act_acc {v['action_accuracy']:.4f} "
+                            + " ".join(
+                                f"agent_usage_{i} {v[f'agent_usage_{i}']:.2f} "
+                                f"agent_ppl_{i} {v[f'agent_perplexity_{i}']:.1f}"
+                                for i in range(self.model_config.num_agent_codebooks)
+                            )
+                            if self.factorised
+                            else ""
                         )
                     )
                 timer.exclude(time.perf_counter() - t0)  # keep eval out of steps/s

@@ -140,7 +140,8 @@ class TransitionLearner:
             first = _chain([window], first)
         data = Prefetcher(first, cfg.data.get("prefetch", 4))
         timer = StepTimer()
-        began = time.time()
+        clock = time.process_time if cfg.get("budget_clock", "wall") == "process" else time.time
+        began = clock()
         try:
             while int(state.step) < num_steps:
                 window = timer.timed_next(data)
@@ -158,9 +159,12 @@ class TransitionLearner:
                     writer.scalars(step, self.evaluate(state.params, make_valid()), "valid/")
                     timer.exclude(time.perf_counter() - t)
                 checkpointer.maybe_save(step, state)
-                if cfg.max_train_seconds and time.time() - began > cfg.max_train_seconds:
+                if cfg.max_train_seconds and clock() - began > cfg.max_train_seconds:
                     log.info(
-                        "wall-clock budget of %.0fs reached at step %d", cfg.max_train_seconds, step
+                        "%s budget of %.0fs reached at step %d",
+                        cfg.get("budget_clock", "wall"),
+                        cfg.max_train_seconds,
+                        step,
                     )
                     break
             checkpointer.save(int(state.step), state)

@@ -32,19 +32,22 @@ def feed_windows(
 ) -> int:
     """Inserts items until ``stop`` is set or ``max_items``; returns the item count.
 
-    Each item holds G windows, G taken from the table's signature.
+    Each item holds G windows, G taken from the table's signature; windows carry
+    ``codes`` when the signature has them (records from the labelling job).
     """
     from pipeline.replay import tables
 
     stop = stop or threading.Event()
     client = reverb.Client(server_address)
     group = tables.windows_per_item(server_address, table)
+    num_codebooks = tables.num_codebooks(server_address, table)
     dataset = readers.window_dataset(
         pattern,
         length,
         seed=None if seed is None else seed + worker_index,
         packed=True,
         shard=(worker_index, num_workers),
+        num_codebooks=num_codebooks,
     ).batch(group, drop_remainder=True)
     inserted = 0
     with client.trajectory_writer(num_keep_alive_refs=1) as writer:

@@ -33,7 +33,7 @@ _END = object()
 
 def finalize_batch(packed: dict) -> dict:
     """Packed batch (``legal_bits`` uint8 [B, L, 584], uint8 observations) -> batch dict."""
-    return {
+    batch = {
         "observation": packed["observation"].astype(np.int32),
         "action": np.asarray(packed["action"], np.int32),
         "legal_mask": np.unpackbits(packed["legal_bits"], axis=-1).view(bool),
@@ -41,6 +41,9 @@ def finalize_batch(packed: dict) -> dict:
         "value_target": np.asarray(packed["value_target"], np.float32),
         "policy_mask": np.asarray(packed["policy_mask"], np.float32),
     }
+    if "codes" in packed:
+        batch["codes"] = np.asarray(packed["codes"], np.int32)
+    return batch
 
 
 class BatchIterator:

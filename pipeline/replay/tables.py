@@ -58,7 +58,10 @@ def make_window_table(config) -> reverb.Table:
         rate_limiter=make_rate_limiter(replay.rate_limiter),
         max_times_sampled=replay.get("max_times_sampled", 0),
         signature=readers.window_signature(
-            config.windows.length, packed=True, group=replay.get("windows_per_item", 1)
+            config.windows.length,
+            packed=True,
+            group=replay.get("windows_per_item", 1),
+            num_codebooks=config.windows.get("num_codebooks", 0),
         ),
     )
 
@@ -67,6 +70,12 @@ def windows_per_item(server_address: str, table: str) -> int:
     """G of a running window table, read from its signature."""
     info = reverb.Client(server_address).server_info()[table]
     return int(info.signature["observation"].shape[0])
+
+
+def num_codebooks(server_address: str, table: str) -> int:
+    """M of a running window table's ``codes`` (0 when its windows carry none)."""
+    signature = reverb.Client(server_address).server_info()[table].signature
+    return int(signature["codes"].shape[-1]) if "codes" in signature else 0
 
 
 def start_server(config, port: int | None = None) -> reverb.Server:

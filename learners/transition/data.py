@@ -1,0 +1,72 @@
+"""Window batches for the transition learner, read from trajectory TFRecords.
+
+The learner consumes any iterator of window batches (``learners.transition.paths``);
+in production that is the Reverb-fed iterator of ``pipeline.replay``. This module
+is the direct tf.data path for single-process runs (``python -m
+learners.transition``) and reports. Batches are numpy dicts::
+
+    observation int32 [B, L, 72], action int32 [B, L], legal_mask bool [B, L, 4672],
+    reward / value_target / policy_mask float32 [B, L],
+    codes int32 [B, L, M]   (only when ``num_codebooks`` = M > 0)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+
+from beam_jobs import readers
+
+
+def unpack(packed: dict) -> dict:
+    """A packed tf.data window batch (``legal_bits``, uint8 observations) -> batch dict."""
+    batch = {
+        "observation": np.asarray(packed["observation"], np.int32),
+        "action": np.asarray(packed["action"], np.int32),
+        "legal_mask": np.unpackbits(packed["legal_bits"], axis=-1).view(bool),
+        "reward": np.asarray(packed["reward"], np.float32),
+        "value_target": np.asarray(packed["value_target"], np.float32),
+        "policy_mask": np.asarray(packed["policy_mask"], np.float32),
+    }
+    if "codes" in packed:
+        batch["codes"] = np.asarray(packed["codes"], np.int32)
+    return batch
+
+
+def record_batches(
+    pattern: str,
+    batch_size: int,
+    length: int,
+    num_codebooks: int = 0,
+    seed: int = 0,
+    shuffle_buffer: int = 2048,
+    repeat: bool = True,
+) -> Iterator[dict]:
+    """Endless (or one-pass) batches of random windows of the records ``pattern``."""
+    dataset = readers.window_dataset(
+        pattern,
+        length,
+        seed=seed,
+        shuffle_buffer=shuffle_buffer,
+        repeat=repeat,
+        packed=True,
+        num_codebooks=num_codebooks,
+    )
+    dataset = dataset.batch(batch_size, drop_remainder=repeat).prefetch(2)
+    for packed in dataset.as_numpy_iterator():
+        yield unpack(packed)
+
+
+def fixed_windows(
+    pattern: str, count: int, batch_size: int, length: int, num_codebooks: int = 0, seed: int = 0
+) -> list[dict]:
+    """``count`` windows of ``pattern`` (sampled once, deterministic for a seed), batched."""
+    batches = []
+    for batch in record_batches(
+        pattern, batch_size, length, num_codebooks, seed, shuffle_buffer=4096, repeat=True
+    ):
+        batches.append(batch)
+        if len(batches) * batch_size >= count:
+            break
+    return batches
