@@ -42,7 +42,9 @@ def _model(scale: str, path: str) -> ml_collections.ConfigDict:
             head_hidden=128,
         )
     m.update(
-        num_codebooks=2 if uses_codes else 0,
+        # VQPure's latents carry the environment's 2 codebooks and the agent's 2
+        # (the factorised state VQVAE, ``configs/state_vqvae.py:*_factorised``).
+        num_codebooks=(4 if path == "vq_pure" else 2) if uses_codes else 0,
         codebook_size=64,
         code_head="factorised",
         global_pooling=True,
@@ -82,7 +84,7 @@ def make(path: str, scale: str, steps: int | None = None) -> ml_collections.Conf
     c.eval_every = 5_000 if scale == "paper" else 1_000
     c.eval_batches = 20
     view = "two" if path == "muzero_two_player" else "single"
-    labelled = "labelled/" if path.startswith("vq_") else ""
+    labelled = {"vq_hybrid": "labelled/", "vq_pure": "labelled_factorised/"}.get(path, "")
     c.data = ml_collections.ConfigDict(
         dict(
             # Globs of trajectory TFRecords (beam_jobs.pgn_to_tfrecord; VQ paths need

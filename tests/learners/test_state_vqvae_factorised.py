@@ -126,3 +126,45 @@ def test_train_logs_agent_metrics_and_report(learner, tmp_path):
     # The saved config.json round-trips into a factorised learner.
     saved = json.loads((tmp_path / "run" / "config.json").read_text())
     assert saved["agent_vq"]["num_codebooks"] == 2
+
+
+def test_warm_start_copies_matching_arrays_only(learner, tmp_path):
+    """init_from copies every same-path, same-shape array of another run (the env
+    encoder and codebooks of a non-factorised model); the agent parts stay fresh."""
+    import jax
+
+    transitions = data_lib.pgn_string_transitions(PGN)
+    plain = configs.get_config("cpu_small")
+    for key in ("batch_size", "tensorboard", "prefetch", "checkpoint_every", "log_every"):
+        plain[key] = learner.config[key]
+    plain.model.update({k: v for k, v in learner.config.model.items() if k != "agent_num_blocks"})
+    plain.vq.update(learner.config.vq.to_dict())
+    source_learner = StateVQVAELearner(plain)
+    source_learner.train(
+        lambda start: data_lib.random_batches(transitions, 16, 0, start),
+        str(tmp_path / "plain"),
+        num_steps=3,
+        log_fn=None,
+    )
+    _, source = restore_state(plain, str(tmp_path / "plain" / "checkpoints"))
+    fresh = learner.init(_same_state_batch())
+    warm, copied = learner.warm_start(fresh, str(tmp_path / "plain"))
+    assert "['encoder']['input_proj']" in copied
+    assert not any("agent" in name for name in copied)
+    src = jax.tree_util.tree_leaves(source.params["encoder"])
+    dst = jax.tree_util.tree_leaves(warm.params["encoder"])
+    for a, b in zip(src, dst, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    np.testing.assert_array_equal(  # the codebooks came along
+        np.asarray(jax.tree_util.tree_leaves(source.vq_state["quantizer"])[0]),
+        np.asarray(jax.tree_util.tree_leaves(warm.vq_state["quantizer"])[0]),
+    )
+    for a, b in zip(  # the agent encoder keeps its fresh initialisation
+        jax.tree_util.tree_leaves(fresh.params["agent_encoder"]),
+        jax.tree_util.tree_leaves(warm.params["agent_encoder"]),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert int(warm.step) == 0
+    with pytest.raises(FileNotFoundError, match="missing-run"):
+        learner.warm_start(fresh, str(tmp_path / "missing-run"))
