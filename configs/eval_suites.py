@@ -6,6 +6,13 @@ NAME:
   paper_ladder:AGENT  the paper's protocol: 200 games per level (100 as White).
   budgets:AGENT       AGENT (an MCTS agent taking ``simulations=N``) at budgets
                       {1, 10, 100, 400, 800, 1200} against Stockfish level 0.
+  reproduction[:N]    the paper's main comparison with the committed cpu_small
+                      checkpoints (``pretrained/transition_*``): MuZeroChess two- and
+                      single-player, VQHybrid and VQPure (adversarial, neutral), the
+                      Q-value and imitation agents, each against Stockfish levels 0
+                      and 5 at 100 simulations, and VQHybrid against MuZeroChess head
+                      to head (stochastic first 30 moves); N games per pairing
+                      (default 20).
 
 Stockfish's per-move limit is recorded in every pairing's opponent spec. The
 paper gave Stockfish 10 15 s per move, 44 threads and a 32 GB hash; the CPU
@@ -20,9 +27,9 @@ LEVELS = (0, 5, 10, 15, 20)
 BUDGETS = (1, 10, 100, 400, 800, 1200)
 
 
-def _pairing(agent, opponent, games, **group):
+def _pairing(agent, opponent, games, label="", **group):
     return ml_collections.ConfigDict(
-        dict(agent=agent, opponent=opponent, games=games, label="", group=group)
+        dict(agent=agent, opponent=opponent, games=games, label=label, group=group)
     )
 
 
@@ -58,9 +65,57 @@ def get_config(arg: str = "smoke") -> ml_collections.ConfigDict:
             )
             for n in BUDGETS
         ]
+    elif name == "reproduction":
+        games = int(agent) if agent else 20
+        c.games_per_batch = min(games, 10)  # games of a pairing searched together
+        c.pairings = [
+            _pairing(
+                spec,
+                _stockfish(lvl, c.stockfish_limit),
+                games,
+                f"{label} vs stockfish:{lvl}",
+                agent_label=label,
+                stockfish_level=lvl,
+            )
+            for label, spec in REPRODUCTION_AGENTS.items()
+            for lvl in (0, 5)
+        ]
+        hybrid = REPRODUCTION_AGENTS["vq_hybrid_adversarial"]
+        muzero = REPRODUCTION_AGENTS["muzero_two_player"]
+        c.pairings.append(
+            _pairing(
+                f"{hybrid},sample_moves=30,seed=1",
+                f"{muzero},sample_moves=30,seed=2",
+                games,
+                "vq_hybrid_adversarial vs muzero_two_player",
+                agent_label="vq_hybrid_adversarial",
+                opponent_agent="muzero_two_player",
+            )
+        )
     else:
         raise ValueError(
             f"unknown suite {name!r}; expected smoke, ladder:AGENT, "
-            "paper_ladder:AGENT or budgets:AGENT"
+            "paper_ladder:AGENT, budgets:AGENT or reproduction[:N]"
         )
     return c
+
+
+def _checkpoint(path: str) -> str:
+    return f"checkpoint=pretrained/transition_{path}_cpu_small"
+
+
+# label -> agent spec of the paper's main comparison (100 simulations each).
+REPRODUCTION_AGENTS = {
+    "muzero_two_player": f"muzero,{_checkpoint('muzero_two_player')},simulations=100",
+    "muzero_single_player": f"muzero,{_checkpoint('muzero_single_player')},simulations=100",
+    "vq_hybrid_adversarial": (
+        f"vq_hybrid,{_checkpoint('vq_hybrid')},simulations=100,chance_mode=adversarial"
+    ),
+    "vq_hybrid_neutral": f"vq_hybrid,{_checkpoint('vq_hybrid')},simulations=100,chance_mode=neutral",
+    "vq_pure_adversarial": (
+        f"vq_pure,{_checkpoint('vq_pure')},simulations=100,chance_mode=adversarial"
+    ),
+    "vq_pure_neutral": f"vq_pure,{_checkpoint('vq_pure')},simulations=100,chance_mode=neutral",
+    "qvalue": f"qvalue,{_checkpoint('vq_hybrid')}",
+    "imitation": f"imitation,{_checkpoint('vq_hybrid')}",
+}

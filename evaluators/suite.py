@@ -79,6 +79,29 @@ class GameTask:
         return self.index % 2 == 0
 
 
+@dataclasses.dataclass(frozen=True)
+class BatchTask:
+    """Games ``indices`` of one pairing, played together (``actors.batched_acting``)."""
+
+    pairing: Pairing
+    indices: tuple[int, ...]
+
+
+def batch_tasks(tasks: Sequence[GameTask], games_per_batch: int) -> list[BatchTask]:
+    """Groups the unfinished games of each pairing into batches of ``games_per_batch``."""
+    if games_per_batch < 1:
+        raise ValueError(f"games_per_batch must be >= 1, got {games_per_batch}")
+    by_pairing: dict[str, list[GameTask]] = {}
+    for t in tasks:
+        by_pairing.setdefault(t.pairing.name, []).append(t)
+    out = []
+    for group in by_pairing.values():
+        for i in range(0, len(group), games_per_batch):
+            chunk = group[i : i + games_per_batch]
+            out.append(BatchTask(chunk[0].pairing, tuple(t.index for t in chunk)))
+    return out
+
+
 def pairings_from_config(config) -> list[Pairing]:
     """Pairings of an ml_collections suite config (``configs/eval_suites.py``)."""
     out = []
@@ -125,6 +148,55 @@ def _play(task: GameTask, max_plies: int) -> dict:
         "plies": int(rec.pgn.headers["PlyCount"]),
         "pgn": str(rec.pgn),
     }
+
+
+def _play_batch(task: BatchTask, max_plies: int) -> list[dict]:
+    """Plays the games of ``task`` in lock-step: one batched agent call per round."""
+    import chess.pgn
+
+    from actors.batched_acting import play_games
+
+    p = task.pairing
+    agent, opponent = _agent(p.agent), _agent(p.opponent)
+    if p.agent == p.opponent:
+        opponent = make_agent(p.opponent)
+    colors = [GameTask(p, i).agent_is_white for i in task.indices]
+    games = play_games(agent, opponent, len(colors), colors, max_plies=max_plies)
+    if p.agent == p.opponent:
+        opponent.close()
+    records = []
+    for index, white, g in zip(task.indices, colors, games, strict=True):
+        outcome = g.outcome
+        pgn = chess.pgn.Game.from_board(g.game.board)
+        pgn.headers.update(
+            Event=p.name,
+            Site=os.uname().nodename,
+            Round=str(index + 1),
+            White=p.agent if white else p.opponent,
+            Black=p.opponent if white else p.agent,
+            Result=outcome.result,
+            Termination=outcome.termination.value,
+            PlyCount=str(g.game.plies),
+        )
+        records.append(
+            {
+                "pairing": p.name,
+                "index": index,
+                "agent_color": "white" if white else "black",
+                "agent_score": outcome.score_for(chess.WHITE if white else chess.BLACK),
+                "result": outcome.result,
+                "termination": outcome.termination.value,
+                "plies": g.game.plies,
+                "pgn": str(pgn),
+            }
+        )
+    return records
+
+
+def _run_task(task, max_plies: int) -> list[dict]:
+    if isinstance(task, BatchTask):
+        return _play_batch(task, max_plies)
+    return [_play(task, max_plies)]
 
 
 def _close_agents() -> None:
@@ -182,13 +254,19 @@ def run_suite(
     workers: int = 2,
     max_plies: int = 512,
     progress: bool = True,
+    games_per_batch: int = 1,
 ) -> dict:
-    """Plays every unfinished game, then writes results, PGNs and plots."""
+    """Plays every unfinished game, then writes results, PGNs and plots.
+
+    With ``games_per_batch > 1`` each worker plays that many games of a pairing
+    at once (batched network calls / searches over all of them).
+    """
     os.makedirs(out_dir, exist_ok=True)
     games_path = os.path.join(out_dir, "games.jsonl")
     done = load_finished(games_path)
     tasks = [GameTask(p, i) for p in pairings for i in range(p.games) if (p.name, i) not in done]
     log.info("%d games finished earlier, %d to play", len(done), len(tasks))
+    units = tasks if games_per_batch == 1 else batch_tasks(tasks, games_per_batch)
     with (
         open(games_path, "a", encoding="utf-8") as sink,
         tqdm(
@@ -197,15 +275,17 @@ def run_suite(
     ):
         if workers <= 1:
             try:
-                for task in tasks:
-                    _record(sink, done, _play(task, max_plies))
-                    bar.update()
+                for unit in units:
+                    for rec in _run_task(unit, max_plies):
+                        _record(sink, done, rec)
+                        bar.update()
             finally:
                 _close_agents()
         else:
-            for rec in _play_in_workers(tasks, workers, max_plies):
-                _record(sink, done, rec)
-                bar.update()
+            for recs in _play_in_workers(units, workers, max_plies):
+                for rec in recs:
+                    _record(sink, done, rec)
+                    bar.update()
     return write_reports(pairings, done, out_dir)
 
 
@@ -214,17 +294,18 @@ def _worker_loop(task_queue, result_queue, max_plies: int) -> None:
     try:
         while (task := task_queue.get()) is not None:
             try:
-                result_queue.put(_play(task, max_plies))
+                result_queue.put(_run_task(task, max_plies))
             except Exception as e:  # noqa: BLE001 - reported to the parent, which stops
+                where = getattr(task, "index", getattr(task, "indices", None))
                 result_queue.put(
-                    {"error": f"{task.pairing.name} #{task.index}: {type(e).__name__}: {e}"}
+                    {"error": f"{task.pairing.name} #{where}: {type(e).__name__}: {e}"}
                 )
     finally:
         _close_agents()
 
 
-def _play_in_workers(tasks: Sequence[GameTask], workers: int, max_plies: int):
-    """Yields game records as worker processes finish them.
+def _play_in_workers(tasks: Sequence, workers: int, max_plies: int):
+    """Yields lists of game records as worker processes finish tasks.
 
     Each worker keeps its agents (and their engine processes) for all its games
     and closes them before exiting, so no engine outlives the suite.
@@ -310,8 +391,12 @@ def _plots(entries: list[dict], plot_dir: str) -> list[str]:
         if not rows:
             continue
         fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharex=True)
-        for agent in sorted({e["agent"] for e in rows}):
-            pts = sorted((e["tags"][tag], e["total"]) for e in rows if e["agent"] == agent)
+
+        def who(e):
+            return e["tags"].get("agent_label", e["agent"])
+
+        for agent in sorted({who(e) for e in rows}):
+            pts = sorted((e["tags"][tag], e["total"]) for e in rows if who(e) == agent)
             xs = [x for x, _ in pts]
             axes[0].plot(xs, [t["wins"] / t["games"] for _, t in pts], "o-", label=agent)
             axes[1].plot(xs, [t["draws"] / t["games"] for _, t in pts], "o-", label=agent)
@@ -354,6 +439,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--out", required=True)
     parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument(
+        "--games_per_batch",
+        type=int,
+        default=None,
+        help="games of a pairing each worker plays at once (batched searches)",
+    )
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
@@ -370,6 +461,7 @@ def main(argv: list[str] | None = None) -> int:
         workers=workers,
         max_plies=config.get("max_plies", 512),
         progress=not args.quiet,
+        games_per_batch=args.games_per_batch or config.get("games_per_batch", 1),
     )
     for e in results["pairings"]:
         t = e["total"]

@@ -111,6 +111,60 @@ def joint_code_logits(code_logits: jax.Array, spec: TransitionModelSpec) -> jax.
     return joint
 
 
+def top_joint_codes(
+    code_logits: jax.Array, spec: TransitionModelSpec, num_candidates: int
+) -> tuple[jax.Array, jax.Array]:
+    """The ``C`` most probable joint codes, without materialising all ``K ** M``.
+
+    Args:
+      code_logits: code-head output, ``[B, M, K]`` (factorised) or ``[B, K**M]``
+        (joint).
+      spec: the model spec (``num_codebooks`` M, ``codebook_size`` K, ``code_head``).
+      num_candidates: ``C``; at most ``K ** M`` are returned.
+
+    Returns:
+      ``(logp [B, C'], codes [B, C', M] int32)`` with ``C' = min(C, K ** M)``,
+      most probable first: the candidates' joint log-probabilities renormalised
+      over the ``C'`` candidates (``logsumexp(logp) == 0``) and their
+      per-codebook codes.
+
+    Factorised head: a beam over codebooks. Codebook 0's top ``t = min(K, C)``
+    codes start the beam; each further codebook's top ``t`` codes extend every
+    partial combination and only the ``C`` best partial sums are kept. This is
+    the exact top ``C`` of the sum of independent log-probabilities (up to
+    ties): a combination in the overall top ``C`` has each prefix in the top
+    ``C`` prefixes (otherwise ``C`` better prefixes with the same suffix would
+    beat it) and each component in its codebook's top ``C``.
+    """
+    m, k = spec.num_codebooks, spec.codebook_size
+    c = min(num_candidates, spec.num_chance_outcomes)
+    if c < 1:
+        raise ValueError(f"need at least one chance candidate, got {num_candidates}")
+    if spec.code_head == "joint":
+        logp, index = jax.lax.top_k(jax.nn.log_softmax(code_logits, axis=-1), c)
+        codes = split_joint_code(index, m, k)
+    else:
+        logp_all = jax.nn.log_softmax(code_logits, axis=-1)  # [B, M, K]
+        t = min(k, c)
+        logp, codes = jax.lax.top_k(logp_all[:, 0], t)
+        codes = codes[..., None].astype(jnp.int32)  # [B, P, 1]
+        for j in range(1, m):
+            top, idx = jax.lax.top_k(logp_all[:, j], t)  # [B, t]
+            batch, p = logp.shape
+            sums = (logp[:, :, None] + top[:, None, :]).reshape(batch, p * t)
+            logp, flat = jax.lax.top_k(sums, min(c, p * t))
+            prefix = flat // t
+            codes = jnp.concatenate(
+                [
+                    jnp.take_along_axis(codes, prefix[..., None], axis=1),
+                    jnp.take_along_axis(idx, flat % t, axis=1)[..., None].astype(jnp.int32),
+                ],
+                axis=-1,
+            )
+    logp = logp - jax.nn.logsumexp(logp, axis=-1, keepdims=True)
+    return logp, codes.astype(jnp.int32)
+
+
 class _Heads(nn.Module):
     spec: TransitionModelSpec
 

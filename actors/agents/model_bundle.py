@@ -72,6 +72,7 @@ class ModelBundle:
     params: dict
     step: int
     source: str
+    _fns_cache: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def load(cls, path: str) -> ModelBundle:
@@ -135,26 +136,19 @@ class ModelBundle:
 
         return self.network.apply({"params": params}, method=run)
 
-    def decision_fn(self, params, rng_key, action, state):
-        after, out = self._advance(params, "action_step", state, action)
-        chance_logits = joint_code_logits(out["code_logits"], self.spec)
-        return DecisionRecurrentFnOutput(
-            chance_logits=chance_logits, afterstate_value=out["value"]
-        ), after
+    def _predict(self, params, state):
+        return self.network.apply({"params": params}, state, method="predict")
 
-    def chance_fn(self, params, rng_key, code, afterstate):
-        spec = self.spec
-        codes = split_joint_code(code, spec.num_codebooks, spec.codebook_size)
-        nxt, out = self._advance(params, "code_step", afterstate, codes)
-        return (
-            ChanceRecurrentFnOutput(
-                action_logits=out["policy_logits"],
-                value=out["value"],
-                reward=out["reward"],
-                discount=jnp.ones_like(out["value"]),
-            ),
-            nxt,
-        )
+    def stochastic_fns(
+        self, chance_top_k: int | None = DEFAULT_CHANCE_TOP_K, code_repeat_terminal: int = 10
+    ) -> StochasticFns:
+        """Search functions of a VQ model (cached per setting); see :class:`StochasticFns`."""
+        if not self.stochastic:
+            raise ValueError(f"a {self.path!r} model has no chance nodes")
+        key = (chance_top_k, code_repeat_terminal)
+        if key not in self._fns_cache:
+            self._fns_cache[key] = StochasticFns(self, chance_top_k, code_repeat_terminal)
+        return self._fns_cache[key]
 
     def recurrent_fn(self, params, rng_key, action, state):
         nxt, out = self._advance(params, "action_step", state, action)

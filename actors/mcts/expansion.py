@@ -43,7 +43,9 @@ def slots_from_logits(logits, num_slots: int, top_k: int):
 
     Returns:
       ``(prior [B, W], action [B, W] int32)``; unused slots have prior 0 and
-      action -1. Without truncation slot ``i`` holds entry ``i``.
+      action -1. Without truncation slot ``i`` holds entry ``i``. An entry with
+      logit ``-inf`` gets an empty slot (action -1: never selected), so a model
+      can expose fewer than ``M`` entries (e.g. a single-action pass-through node).
     """
     batch, m = logits.shape
     if top_k < m:
@@ -53,6 +55,8 @@ def slots_from_logits(logits, num_slots: int, top_k: int):
     else:
         prior = jax.nn.softmax(logits, axis=-1)
         action = jnp.broadcast_to(jnp.arange(m, dtype=jnp.int32), (batch, m))
+        top_logits = logits
+    action = jnp.where(jnp.isneginf(top_logits), -1, action)
     pad = num_slots - prior.shape[-1]
     if pad:
         prior = jnp.pad(prior, ((0, 0), (0, pad)))

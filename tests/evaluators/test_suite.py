@@ -62,3 +62,55 @@ def test_suite_cli_reports_bad_config(tmp_path, capsys):
     assert "nope.py" in capsys.readouterr().err
     assert suite.main(["--config", "configs/eval_suites.py:marathon", "--out", str(tmp_path)]) == 2
     assert "unknown suite" in capsys.readouterr().err
+
+
+class _CountingRandom:
+    """A random agent that counts its batched calls (to see that games were batched)."""
+
+    calls: list[int] = []
+
+    def __init__(self, seed):
+        import random
+
+        self.name = f"counting-random-{seed}"
+        self._rng = random.Random(seed)
+
+    def new_game(self):
+        pass
+
+    def select_moves(self, boards):
+        _CountingRandom.calls.append(len(boards))
+        return [self._rng.choice(list(b.legal_moves)) for b in boards]
+
+    def select_move(self, board, limit=None, stop=None):
+        return self.select_moves([board])[0]
+
+    def close(self):
+        pass
+
+
+def test_batched_suite_plays_games_of_a_pairing_together(tmp_path, monkeypatch):
+    agents = {"a": _CountingRandom(1), "b": _CountingRandom(2)}
+    monkeypatch.setattr(suite, "_agent", lambda spec: agents[spec])
+    _CountingRandom.calls = []
+    tasks = [suite.GameTask(suite.Pairing("a", "b", 5), i) for i in range(5)]
+    units = suite.batch_tasks(tasks, 3)
+    assert [u.indices for u in units] == [(0, 1, 2), (3, 4)]
+    with pytest.raises(ValueError, match="games_per_batch"):
+        suite.batch_tasks(tasks, 0)
+    pairing = suite.Pairing("a", "b", 5)
+    out = tmp_path / "batched"
+    results = suite.run_suite(
+        [pairing], str(out), workers=1, max_plies=40, progress=False, games_per_batch=3
+    )
+    assert max(_CountingRandom.calls) == 3  # up to 3 positions per call
+    records = [json.loads(x) for x in (out / "games.jsonl").read_text().splitlines()]
+    assert sorted(r["index"] for r in records) == [0, 1, 2, 3, 4]
+    colors = {r["index"]: r["agent_color"] for r in records}
+    assert colors == {0: "white", 1: "black", 2: "white", 3: "black", 4: "white"}
+    assert all(r["plies"] <= 40 and "[Event" in r["pgn"] for r in records)
+    assert results["pairings"][0]["total"]["games"] == 5
+    # resuming plays nothing more
+    _CountingRandom.calls = []
+    suite.run_suite([pairing], str(out), workers=1, max_plies=40, progress=False, games_per_batch=3)
+    assert _CountingRandom.calls == []
