@@ -54,6 +54,7 @@ def get_config(arg: str = "cpu_small") -> ml_collections.ConfigDict:
             games_per_opponent=2 if small else 20,
             max_plies=300,
             poll_s=60.0,
+            report_windows=256 if small else 4096,  # model report on validation windows
         )
     )
     return c

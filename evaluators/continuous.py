@@ -53,6 +53,9 @@ class ContinuousEvalConfig:
       max_plies: adjudication cap of the suite games.
       report: optional ``"module:function"`` called as ``fn(checkpoint, step)``
         returning ``{"scalars": {...}, "images": [png paths], "text": {...}}``.
+      report_records: optional glob of validation trajectories: runs
+        ``evaluators.model_report`` on each checkpoint (``report_windows``
+        windows) and adds its scalars and plots to the dashboard.
       poll_s: seconds between directory scans.
       workers: suite worker processes.
     """
@@ -64,6 +67,8 @@ class ContinuousEvalConfig:
     games_per_opponent: int = 2
     max_plies: int = 300
     report: str | None = None
+    report_records: str | None = None
+    report_windows: int = 512
     poll_s: float = 30.0
     workers: int = 1
 
@@ -139,6 +144,14 @@ class ContinuousEvaluator:
             scalars.update(extra.get("scalars", {}))
             images.extend(extra.get("images", []))
             texts.update(extra.get("text", {}))
+        if cfg.report_records:
+            from evaluators import model_report
+
+            extra = model_report.dashboard_report(
+                checkpoint, step, cfg.report_records, out_dir, cfg.report_windows
+            )
+            scalars.update(extra["scalars"])
+            images.extend(extra["images"])
         self._write(step, scalars, images, texts)
         self.evaluated.append(step)
         tmp = self._state_path + ".tmp"

@@ -492,6 +492,20 @@ def check_records(records: str, path: str) -> None:
         )
 
 
+def dashboard_report(
+    checkpoint: str, step: int, records: str, out_dir: str, windows: int = 512, seed: int = 0
+) -> dict:
+    """The continuous evaluator's hook: ``{"scalars", "images"}`` of one checkpoint."""
+    bundle = ModelBundle.load(checkpoint)
+    check_records(records, bundle.path)
+    report = compute_report(bundle, record_windows(bundle, records, windows, 256, seed), 256)
+    report.update(checkpoint=os.path.abspath(checkpoint), step=step, records=records)
+    step_dir = os.path.join(out_dir, f"model_report_{step}")
+    images = write_plots(report, step_dir)
+    write_json(os.path.join(step_dir, REPORT_FILE), report)
+    return {"scalars": summary_scalars(report), "images": images}
+
+
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--checkpoint", required=True, help="learner workdir or checkpoints/<step>")

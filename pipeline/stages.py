@@ -162,6 +162,12 @@ def build_program(config: ml_collections.ConfigDict, stages: tuple[str, ...] = S
                     "games_per_opponent": config.evaluator.games_per_opponent,
                     "max_plies": config.evaluator.max_plies,
                     "poll_s": config.evaluator.poll_s,
+                    "report_records": (
+                        f"{labelled}/validation/trajectories-*.tfrecord.gz"
+                        if num_codebooks
+                        else config.valid_records
+                    ),
+                    "report_windows": config.evaluator.report_windows,
                 },
                 role=SERVICE,
             )

@@ -9,7 +9,10 @@ play many games at once.
 * ``QValueAgent``: unrolls one step for every legal action and picks the best
   value (VQ paths: the afterstate value; MuZero two-player: ``r - v(s')``).
 * ``MCTSAgent``: ``actors.mcts.stochastic_muzero_policy`` for VQHybrid / VQPure
-  (chance mode neutral, adversarial or cooperative) and
+  (chance mode neutral, adversarial or cooperative; each chance node keeps the
+  ``chance_top_k`` most probable joint codes, 0 = all K ** M; VQPure trees take
+  one action at the root and only code steps below it, see
+  ``actors.agents.model_bundle.StochasticFns``) and
   ``actors.mcts.muzero_policy`` for the MuZero paths. The final move is the most
   visited action; with ``sample_moves=N`` the agent's first N moves are sampled
   from the actions with N(a) > 0.01 N_max, proportionally to N(a) (the paper's
@@ -28,7 +31,7 @@ import numpy as np
 
 from actors import mcts
 from actors.agents.base import BaseAgent, SearchLimit
-from actors.agents.model_bundle import ModelBundle
+from actors.agents.model_bundle import DEFAULT_CHANCE_TOP_K, ModelBundle
 from envs.chess import actions as chess_actions
 from envs.chess import observation as chess_obs
 
@@ -105,6 +108,7 @@ class MCTSAgent(_LearnedAgent):
         seed: int = 0,
         top_k: int = 16,
         root_slots: int = 128,
+        chance_top_k: int | None = DEFAULT_CHANCE_TOP_K,
     ):
         super().__init__(bundle, name)
         if simulations < 1:
@@ -118,23 +122,27 @@ class MCTSAgent(_LearnedAgent):
         self._key = jax.random.PRNGKey(seed)
         self._moves_played = 0
         b = bundle
-        pure_terminal = 10 if b.path == "vq_pure" else None
+        self.chance_top_k = chance_top_k or None  # 0 / None: all K ** M joint codes
+        fns = b.stochastic_fns(self.chance_top_k) if b.stochastic else None
 
         def search(params, key, root, invalid):
             if b.stochastic:
+                root = root.replace(embedding=fns.root_embedding(root.embedding))
                 return mcts.stochastic_muzero_policy(
                     params,
                     key,
                     root,
-                    b.decision_fn,
-                    b.chance_fn,
+                    fns.decision_fn,
+                    fns.chance_fn,
                     simulations,
                     invalid_actions=invalid,
                     chance_mode=chance_mode,
                     dirichlet_fraction=0.0,
                     top_k=top_k,
                     root_slots=root_slots,
-                    pure_code_repeat_terminal=pure_terminal,
+                    # VQPure's code-repeat rule (10 steps) lives in the bundle's
+                    # functions: the search's own rule compares slot indices.
+                    pure_code_repeat_terminal=None,
                 )
             return mcts.muzero_policy(
                 params,

@@ -226,3 +226,32 @@ def test_bad_inputs_name_the_input(hybrid_ckpt, tmp_path):
         model_report.main(["--checkpoint", hybrid_ckpt, "--records", two, "--out", str(tmp_path)])
     with pytest.raises(ValueError, match="no windows"):
         model_report.compute_report(ModelBundle.load(hybrid_ckpt), [])
+
+
+def test_continuous_evaluator_adds_the_model_report(hybrid_ckpt, tmp_path):
+    """The dashboard gets the report's scalars and plots for every checkpoint."""
+    from evaluators.continuous import ContinuousEvalConfig, ContinuousEvaluator
+    from tests.evaluators.test_continuous import scalars_in
+
+    records = write_records(tmp_path / "recs", "single", num_games=4, num_codebooks=2)
+    config = ContinuousEvalConfig(
+        checkpoint_dir=os.path.join(hybrid_ckpt, "checkpoints"),
+        logdir=str(tmp_path / "eval"),
+        agent_template="imitation,checkpoint={checkpoint}",
+        opponents=("random,seed=3",),
+        games_per_opponent=1,
+        max_plies=10,
+        report_records=records,
+        report_windows=16,
+    )
+    evaluator = ContinuousEvaluator(config)
+    assert evaluator.run_once() == [2]
+    evaluator.close()
+    tags = scalars_in(str(tmp_path / "eval")).Tags()["tensors"]
+    assert "model/root/policy_top1" in tags and "plots/policy_accuracy" in tags
+    report = json.loads(
+        (
+            tmp_path / "eval" / "suites" / "step_2" / "model_report_2" / "model_report.json"
+        ).read_text()
+    )
+    assert report["path"] == "vq_hybrid" and report["windows"] == 8  # one per trajectory
