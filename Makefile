@@ -34,9 +34,10 @@ $(STAMP): requirements.lock pyproject.toml
 	$(VPY) -m pip check
 	@touch $@
 
-# The main job on the small embedded default (grows with the pipeline).
+# The main job: the whole pipeline at small scale on the embedded default
+# (fixture games -> dataset -> codes -> training via Reverb -> report -> suite).
 run: setup
-	$(VPY) -m evaluators.match --white random --black stockfish:0 --games 4 --alternate-colors --out runs/match
+	$(VPY) -m pipeline.main_job --out runs/main
 
 test: setup
 	$(VPY) -m pytest -q

@@ -72,6 +72,9 @@ class LocalLauncher:
         self._stop = self._ctx.Event()
         os.makedirs(program.workdir, exist_ok=True)
         self.registry = FileRegistry(program.workdir)
+        # Addresses and pids of an earlier run in this workdir are stale: a feeder
+        # would find the old replay address before the new server publishes its own.
+        self.registry.clear()
         self.nodes = {n.name: _NodeState(n) for n in program.start_order()}
 
     def _start(self, state: _NodeState) -> None:

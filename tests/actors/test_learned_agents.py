@@ -20,7 +20,8 @@ def tiny_checkpoint(tmp_path_factory, path: str) -> str:
     config.batch_size = 4
     config.checkpoint_every = 2
     workdir = str(tmp_path_factory.mktemp(path))
-    windows = [real_windows(4, 2, seed=i, k=4) for i in range(3)]
+    codebooks = config.model.num_codebooks or 2
+    windows = [real_windows(4, 2, seed=i, num_codebooks=codebooks, k=4) for i in range(3)]
     TransitionLearner(config).train(
         lambda start: iter(windows[start:]), workdir, 2, tensorboard=False
     )
