@@ -1,0 +1,248 @@
+"""Search speed with a real transition model: actors.mcts vs mctx, and batched acting.
+
+Uses the cpu_small VQHybrid network (``configs/transition.py:vq_hybrid_cpu_small``;
+the committed checkpoint when it exists, else random parameters: speed does not
+depend on the weights) on real chess positions (seeded random games).
+
+* Search: simulations/s for B roots x S simulations, ``actors.mcts.
+  stochastic_muzero_policy`` (chance candidates, ``--chance_top_k``) and
+  ``mctx.stochastic_muzero_policy`` (dense K**M = 4096 joint chance outcomes, as
+  mctx needs), same network and budget, plus the network alone (the recurrent
+  calls the search made, on the same batch, without a search) and the share of
+  time outside the network.
+* Acting: moves/s of the MCTS agent playing G games at once
+  (``actors.batched_acting``) against one game at a time.
+
+    python bench/bench_mcts_model.py [--batch 1 16 64] [--sims 100 800] [--skip-mctx]
+        [--mctx-max-work 6400] [--acting-games 16] [--acting-sims 50]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from bench.machine import describe  # noqa: E402
+
+PRETRAINED = "pretrained/transition_vq_hybrid_cpu_small"
+
+
+def load_bundle(checkpoint: str | None):
+    from actors.agents.model_bundle import ModelBundle, dummy_window
+    from configs import transition
+    from learners.transition.learner import TransitionLearner
+
+    if checkpoint and os.path.exists(checkpoint):
+        return ModelBundle.load(checkpoint), checkpoint
+    config = transition.get_config("vq_hybrid_cpu_small")
+    learner = TransitionLearner(config)
+    state = learner.init(dummy_window(config))
+    return ModelBundle(learner, state.params, 0, "random-init"), "random-init vq_hybrid_cpu_small"
+
+
+def positions(batch: int, seed: int = 0):
+    import random
+
+    import chess
+
+    from envs.chess import actions, observation
+
+    rng, boards = random.Random(seed), []
+    while len(boards) < batch:  # positions 10-40 plies into seeded random games
+        board = chess.Board()
+        for _ in range(rng.randrange(10, 40)):
+            if board.is_game_over():
+                break
+            board.push(rng.choice(list(board.legal_moves)))
+        if not board.is_game_over():
+            boards.append(board)
+    obs = np.stack([observation.encode_observation(b) for b in boards])
+    legal = np.stack([actions.legal_mask(b) for b in boards])
+    return boards, obs, legal
+
+
+def timed(fn, repeats: int):
+    fn()  # compile
+    times = []
+    out = None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(fn())
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
+def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work):
+    from actors import mcts
+
+    _, obs, legal = positions(batch)
+    root = bundle.root(obs)
+    invalid = jnp.asarray(~legal)
+    key = jax.random.PRNGKey(0)
+    rows = []
+    impls = {"actors.mcts": bundle.stochastic_fns(top_k)}
+    if with_mctx and batch * sims <= mctx_max_work:
+        impls["mctx"] = bundle.stochastic_fns(None)
+    for name, fns in impls.items():
+        if name == "mctx":
+            import mctx
+
+            policy = mctx.stochastic_muzero_policy
+            extra = {}
+        else:
+            policy = mcts.stochastic_muzero_policy
+            extra = {"chance_mode": "neutral", "dirichlet_fraction": 0.0}
+
+        @jax.jit
+        def run(params, key, prior, value, state, invalid, fns=fns, policy=policy, extra=extra):
+            r = mcts.RootFnOutput(
+                prior_logits=prior, value=value, embedding=fns.root_embedding(state)
+            )
+            if policy is not mcts.stochastic_muzero_policy:
+                import mctx
+
+                r = mctx.RootFnOutput(prior_logits=prior, value=value, embedding=r.embedding)
+            return policy(
+                params,
+                key,
+                r,
+                decision_recurrent_fn=fns.decision_fn,
+                chance_recurrent_fn=fns.chance_fn,
+                num_simulations=sims,
+                invalid_actions=invalid,
+                **extra,
+            )
+
+        args = (bundle.params, key, root.prior_logits, root.value, root.embedding, invalid)
+        wall, out = timed(lambda run=run, args=args: run(*args), repeats)
+        if name == "mctx":
+            n_dec = n_ch = sims
+        else:
+            n_dec, n_ch = int(out.num_decision_calls), int(out.num_chance_calls)
+
+        @jax.jit
+        def network_alone(params, state, fns=fns, n_dec=n_dec, n_ch=n_ch):
+            emb = fns.root_embedding(state)
+
+            def dec(i, carry):
+                e, acc = carry
+                o, after = fns.decision_fn(params, key, (jnp.arange(batch) * 97 + i) % 4672, e)
+                return jax.tree_util.tree_map(lambda a, b: a + 0 * b, e, after), acc + jnp.sum(
+                    o.afterstate_value
+                )
+
+            def ch(i, carry):
+                e, acc = carry
+                o, nxt = fns.chance_fn(params, key, jnp.zeros(batch, jnp.int32) + i % 2, e)
+                return jax.tree_util.tree_map(lambda a, b: a + 0 * b, e, nxt), acc + jnp.sum(
+                    o.value
+                )
+
+            carry = jax.lax.fori_loop(0, n_dec, dec, (emb, 0.0))
+            carry = jax.lax.fori_loop(0, n_ch, ch, carry)
+            return carry[1]
+
+        net, _ = timed(lambda na=network_alone: na(bundle.params, root.embedding), repeats)
+        rows.append(
+            {
+                "impl": name,
+                "B": batch,
+                "sims": sims,
+                "wall_s": round(wall, 4),
+                "sims_per_s": round(batch * sims / wall, 1),
+                "network_alone_s": round(net, 4),
+                "outside_network": round(max(0.0, 1 - net / wall), 3),
+                "decision_calls": n_dec,
+                "chance_calls": n_ch,
+                "chance_outcomes": None if name == "mctx" else top_k,
+            }
+        )
+        print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
+def acting_rows(checkpoint_spec: str, games: int, sims: int, plies: int):
+    from actors.agents import make_agent
+    from actors.batched_acting import play_games
+
+    rows = []
+    for mode, group in (("batched", games), ("sequential", 1)):
+        agent = make_agent(f"vq_hybrid,{checkpoint_spec},simulations={sims},seed=0")
+        opponent = make_agent("random,seed=1")
+        play_games(agent, opponent, 1, max_plies=4)  # compile
+        t0 = time.perf_counter()
+        moves = 0
+        for _ in range(games // group):
+            done = play_games(agent, opponent, group, max_plies=plies)
+            moves += sum((g.game.plies + (g.agent_color == 1)) // 2 for g in done)
+        wall = time.perf_counter() - t0
+        rows.append(
+            {
+                "acting": mode,
+                "games": games,
+                "games_at_once": group,
+                "sims": sims,
+                "agent_moves": moves,
+                "wall_s": round(wall, 2),
+                "moves_per_s": round(moves / wall, 2),
+            }
+        )
+        print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--checkpoint", default=PRETRAINED)
+    p.add_argument("--batch", type=int, nargs="*", default=[1, 16, 64])
+    p.add_argument("--sims", type=int, nargs="*", default=[100, 800])
+    p.add_argument("--chance_top_k", type=int, default=32)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--skip-mctx", action="store_true")
+    p.add_argument(
+        "--mctx-max-work", type=int, default=6400, help="skip mctx where B * sims exceeds this"
+    )
+    p.add_argument("--acting-games", type=int, default=16)
+    p.add_argument("--acting-sims", type=int, default=50)
+    p.add_argument("--acting-plies", type=int, default=40)
+    p.add_argument("--skip-acting", action="store_true")
+    args = p.parse_args(argv)
+    bundle, source = load_bundle(args.checkpoint)
+    print(json.dumps({"machine": describe(), "jax": jax.__version__, "model": source}))
+    rows = []
+    for sims in args.sims:
+        for batch in args.batch:
+            rows += search_rows(
+                bundle,
+                batch,
+                sims,
+                args.chance_top_k,
+                args.repeats,
+                not args.skip_mctx,
+                args.mctx_max_work,
+            )
+    if not args.skip_acting:
+        if not os.path.exists(args.checkpoint):
+            print("acting rows need a checkpoint; skipped")
+        else:
+            rows += acting_rows(
+                f"checkpoint={args.checkpoint}",
+                args.acting_games,
+                args.acting_sims,
+                args.acting_plies,
+            )
+    return rows
+
+
+if __name__ == "__main__":
+    main()
