@@ -65,7 +65,9 @@ def make(path: str, scale: str, steps: int | None = None) -> ml_collections.Conf
     c.num_steps = steps or (
         (400_000 if path == "vq_pure" else 200_000) if scale == "paper" else 20_000
     )
-    c.max_train_seconds = 0.0  # > 0: stop after this budget in this run (fair comparisons)
+    # > 0: stop once the run has trained this long, counted across resumes
+    # (WORKDIR/budget.json): equal budgets make the variants comparable.
+    c.max_train_seconds = 0.0
     # "wall": seconds of wall clock; "process": CPU seconds of the learner process
     # (fair between variants trained while the machine is shared).
     c.budget_clock = "wall"

@@ -133,3 +133,51 @@ def test_configs_parse():
     assert transition_configs.get_config("muzero_two_player_paper600k").num_steps == 600_000
     with pytest.raises(ValueError):
         transition_configs.get_config("vq_hybrid_huge")
+
+
+def test_sigterm_saves_and_stops_and_budget_counts_across_resumes(tmp_path):
+    import json
+    import os
+    import signal
+
+    from learners.transition import learner as learner_lib
+
+    config = tiny_config("muzero_single_player")
+    config.checkpoint_every = 100  # only the final save can write step 3
+    windows = [real_windows(8, 3, seed=i) for i in range(10)]
+    for w in windows:
+        w.pop("codes")
+
+    def make_iterator(start):
+        for i, w in enumerate(windows[start:], start):
+            if i == 2 and start == 0:  # the scheduler preempts the learner
+                os.kill(os.getpid(), signal.SIGTERM)
+            yield w
+
+    learner = TransitionLearner(config)
+    state = learner.train(make_iterator, str(tmp_path), num_steps=8, tensorboard=False)
+    stopped = int(state.step)  # the prefetch thread hit SIGTERM fetching batch 3
+    assert 1 <= stopped <= 3
+    assert sorted(os.listdir(tmp_path / "checkpoints")) == [str(stopped)]
+    budget = json.loads((tmp_path / "budget.json").read_text())
+    assert budget["clock"] == "wall" and 0.0 < budget["seconds_by_step"][str(stopped)] < 600
+    # resumed: the budget continues from the restored step's count
+    now = [1000.0]
+    (tmp_path / "budget.json").write_text(
+        json.dumps({"clock": "wall", "seconds_by_step": {str(stopped): 40.0}})
+    )
+    b = learner_lib.TrainingBudget(str(tmp_path), "wall", stopped, clock_fn=lambda: now[0])
+    now[0] += 2.0
+    assert b.used() == 42.0
+    b.record(stopped + 1)
+    saved = json.loads((tmp_path / "budget.json").read_text())["seconds_by_step"]
+    assert saved == {str(stopped): 40.0, str(stopped + 1): 42.0}
+    assert learner_lib.TrainingBudget(str(tmp_path), "wall", 0).used() < 1.0  # fresh run
+    (tmp_path / "budget.json").write_text(
+        json.dumps({"clock": "wall", "seconds_by_step": {str(stopped): 1e6}})
+    )
+    config.max_train_seconds = 1e5  # already spent: stops after one more step
+    state = TransitionLearner(config).train(make_iterator, str(tmp_path), 8, tensorboard=False)
+    assert int(state.step) == stopped + 1
+    with pytest.raises(ValueError, match="budget_clock"):
+        learner_lib.TrainingBudget(str(tmp_path), "cpu", 0)
