@@ -20,6 +20,7 @@ def get_config(arg: str = "cpu_small") -> ml_collections.ConfigDict:
     c.train_records = "/work/data/chess/single/train/trajectories-*.tfrecord.gz"
     c.valid_records = "/work/data/chess/single/validation/trajectories-*.tfrecord.gz"
     c.num_feeders = 2 if small else 8
+    c.feeder_max_items = None  # an int: each feeder inserts that many items, then idles
     c.replay_min_size = 1_000 if small else 50_000
     c.replay_max_size = 50_000 if small else 2_000_000
     c.replay_checkpoint_every_s = 120.0

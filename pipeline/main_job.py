@@ -53,7 +53,7 @@ DEFAULT_CONFIG = "configs/pipeline.py:cpu_small"
 STOCKFISH = "stockfish:0,movetime=0.05,threads=1,hash=16"
 NUM_STAGES = 5
 REPLAY_MIN_WINDOWS = 64  # windows in the table before the learner samples
-REPLAY_MAX_WINDOWS = 4096
+REPLAY_MAX_WINDOWS = 2048
 
 
 class UsageError(Exception):
@@ -91,7 +91,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     p.add_argument("--train_steps", type=int, default=50, help="learner steps through Reverb")
     p.add_argument("--skip_training", action="store_true", help="evaluate the checkpoint as is")
-    p.add_argument("--report_windows", type=int, default=512)
+    p.add_argument("--report_windows", type=int, default=512, help="validation windows reported")
     p.add_argument("--games", type=int, default=2, help="games per pairing of the suite")
     p.add_argument("--simulations", type=int, default=50, help="MCTS simulations per move")
     p.add_argument("--max_plies", type=int, default=200, help="games longer are drawn")
@@ -225,12 +225,17 @@ def stage_labelling(args, out: dict, progress: Progress) -> None:
     from pipeline import label_codes
 
     summary = os.path.join(out["labelled"], "labelling.json")
-    if os.path.exists(summary):
+    info = _read_json(summary)
+    if info is not None:
+        labeller = info.get("labeller", "").rpartition("@")[0]
+        if labeller != os.path.abspath(args.state_vqvae):
+            raise UsageError(
+                f"{out['labelled']} holds codes of {labeller!r}, not of {args.state_vqvae!r}; "
+                "choose another --out or delete it"
+            )
         progress.skip("labelling", f"{summary} exists")
         return
-    t0 = progress.start(
-        "labelling", f"codes of {args.state_vqvae} -> {out['labelled']}"
-    )
+    t0 = progress.start("labelling", f"codes of {args.state_vqvae} -> {out['labelled']}")
     argv = ["--checkpoint", args.state_vqvae, "--output_dir", out["labelled"], "--overwrite"]
     for split in schema.SPLITS:
         argv += ["--records", schema.shard_pattern(out["single"], split)]
@@ -262,6 +267,9 @@ def transition_program_config(config, out: dict, ckpt_config: dict, num_steps: i
     config.windows_per_item = group
     config.replay_min_size = max(1, REPLAY_MIN_WINDOWS // group)
     config.replay_max_size = max(REPLAY_MAX_WINDOWS, 4 * batch) // group
+    # One table's worth of windows (random starts in every trajectory) is plenty for
+    # a short run; a feeder that kept going would take a core from the learner.
+    config.feeder_max_items = config.replay_max_size
     config.replay_checkpoint_every_s = 600.0
     return config
 
@@ -366,15 +374,16 @@ def suite_pairings(checkpoint: str, step: int, args) -> list:
 
 
 def stage_suite(args, out: dict, checkpoint: str, step: int, progress: Progress) -> dict:
-    from evaluators.suite import load_finished, run_suite
+    """Plays the unfinished games of the suite; returns results.json plus ``pgn`` paths."""
+    from evaluators.suite import load_finished, run_suite, write_reports
 
     pairings = suite_pairings(checkpoint, step, args)
+    pgn = [os.path.join(out["suite"], "pgn", f"{p.slug}.pgn") for p in pairings]
     done = load_finished(os.path.join(out["suite"], "games.jsonl"))
     todo = sum(1 for p in pairings for i in range(p.games) if (p.name, i) not in done)
-    results_path = os.path.join(out["suite"], "results.json")
-    if not todo and os.path.exists(results_path):
+    if not todo:
         progress.skip("evaluation", f"all {len(pairings) * args.games} games played earlier")
-        return _read_json(results_path)
+        return {**write_reports(pairings, done, out["suite"]), "pgn": pgn}
     t0 = progress.start(
         "evaluation",
         f"{todo} games: vq_hybrid MCTS ({args.simulations} sims) vs stockfish:0 and vs "
@@ -389,7 +398,7 @@ def stage_suite(args, out: dict, checkpoint: str, step: int, progress: Progress)
         games_per_batch=args.games,
     )
     progress.done("evaluation", t0, f"{todo} games played")
-    return results
+    return {**results, "pgn": pgn}
 
 
 # ---------------------------------------------------------------- summary
@@ -424,9 +433,7 @@ def summarize(out: dict, checkpoint: str, report: dict, results: dict) -> dict:
         "root_policy_top1_legal": report["root"].get("policy_top1_legal"),
         "suite_results": os.path.join(suite_dir, "results.json"),
         "suite_plots": results.get("plots", []),
-        "pgn": sorted(
-            os.path.join(suite_dir, "pgn", n) for n in os.listdir(os.path.join(suite_dir, "pgn"))
-        ),
+        "pgn": results["pgn"],
         "pairings": pairings,
     }
     return summary
@@ -469,7 +476,9 @@ def _check_inputs(args, config) -> tuple[str, int]:
         raise UsageError(f"--out {args.out!r}: agent specs cannot hold a path with a comma")
     args.state_vqvae = _repo_path(args.state_vqvae or config.labelling.checkpoint)
     if not os.path.isdir(args.state_vqvae):
-        raise UsageError(f"state VQVAE checkpoint {args.state_vqvae!r} does not exist")
+        raise UsageError(
+            f"state VQVAE checkpoint {args.state_vqvae!r} does not exist; pass --state_vqvae"
+        )
     ckpt = args.transition_checkpoint or f"pretrained/transition_{config.transition.config_name}"
     ckpt = _repo_path(ckpt)
     if not os.path.exists(ckpt):
@@ -524,6 +533,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    for handler in logging.getLogger().handlers:  # Beam's import-time note on GCP clients
+        handler.addFilter(lambda record: "apitools not found" not in record.getMessage())
     try:
         run(args)
     except UsageError as e:

@@ -60,6 +60,7 @@ def _replay_nodes(
                     "worker_index": i,
                     "num_workers": config.num_feeders,
                     "data": data,
+                    "max_items": config.get("feeder_max_items"),
                 },
                 role=SERVICE,
                 after=after,
