@@ -13,6 +13,10 @@ NAME:
                       and 5 at 100 simulations, and VQHybrid against MuZeroChess head
                       to head (stochastic first 30 moves); N games per pairing
                       (default 20).
+  head_to_head[:N]    agent against agent with the committed checkpoints: VQHybrid and
+                      VQPure (adversarial) against the Q-value, imitation and both
+                      MuZeroChess agents, every MCTS side sampling its first 30
+                      moves (the paper's stochastic policy); N games (default 20).
 
 Stockfish's per-move limit is recorded in every pairing's opponent spec. The
 paper gave Stockfish 10 15 s per move, 44 threads and a 32 GB hash; the CPU
@@ -92,12 +96,35 @@ def get_config(arg: str = "smoke") -> ml_collections.ConfigDict:
                 opponent_agent="muzero_two_player",
             )
         )
+    elif name == "head_to_head":
+        games = int(agent) if agent else 20
+        c.games_per_batch = min(games, 10)
+        c.pairings = []
+        for vq in ("vq_hybrid_adversarial", "vq_pure_adversarial"):
+            for other in ("qvalue", "imitation", "muzero_two_player", "muzero_single_player"):
+                c.pairings.append(
+                    _pairing(
+                        f"{REPRODUCTION_AGENTS[vq]},sample_moves=30,seed=1",
+                        _stochastic(REPRODUCTION_AGENTS[other], seed=2),
+                        games,
+                        f"{vq} vs {other}",
+                        agent_label=vq,
+                        opponent_agent=other,
+                    )
+                )
     else:
         raise ValueError(
             f"unknown suite {name!r}; expected smoke, ladder:AGENT, "
-            "paper_ladder:AGENT, budgets:AGENT or reproduction[:N]"
+            "paper_ladder:AGENT, budgets:AGENT, reproduction[:N] or head_to_head[:N]"
         )
     return c
+
+
+def _stochastic(spec: str, seed: int) -> str:
+    """MCTS agents sample their first 30 moves; the others are deterministic as given."""
+    if "simulations=" in spec:
+        return f"{spec},sample_moves=30,seed={seed}"
+    return spec
 
 
 def _checkpoint(path: str) -> str:

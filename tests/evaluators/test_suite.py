@@ -114,3 +114,20 @@ def test_batched_suite_plays_games_of_a_pairing_together(tmp_path, monkeypatch):
     _CountingRandom.calls = []
     suite.run_suite([pairing], str(out), workers=1, max_plies=40, progress=False, games_per_batch=3)
     assert _CountingRandom.calls == []
+
+
+def test_reproduction_and_head_to_head_suites():
+    rep = eval_suites.get_config("reproduction:6")
+    pairings = suite.pairings_from_config(rep)  # distinct names
+    assert len(pairings) == 8 * 2 + 1 and all(p.games == 6 for p in pairings)
+    levels = {dict(p.group)["stockfish_level"] for p in pairings if "stockfish" in p.opponent}
+    assert levels == {0, 5}
+    assert all("simulations=100" in p.agent for p in pairings if "muzero," in p.agent)
+    last = pairings[-1]
+    assert "sample_moves=30" in last.agent and "sample_moves=30" in last.opponent
+    h2h = suite.pairings_from_config(eval_suites.get_config("head_to_head"))
+    assert len(h2h) == 8 and all(p.games == 20 for p in h2h)
+    for p in h2h:
+        assert "sample_moves=30" in p.agent
+        # deterministic one-step agents are left as they are
+        assert ("sample_moves" in p.opponent) == ("simulations=" in p.opponent)
