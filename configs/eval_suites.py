@@ -71,6 +71,8 @@ def get_config(arg: str = "smoke") -> ml_collections.ConfigDict:
         ]
     elif name == "reproduction":
         games = int(agent) if agent else 20
+        # a node budget, not a time: the same opponent however loaded the machine is
+        c.stockfish_limit = "nodes=20000,threads=1,hash=16"
         c.games_per_batch = min(games, 10)  # games of a pairing searched together
         c.pairings = [
             _pairing(

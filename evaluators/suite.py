@@ -416,8 +416,8 @@ def _plots(entries: list[dict], plot_dir: str) -> list[str]:
         fig, ax = plt.subplots(figsize=(8, 0.5 + 0.4 * len(rows)))
         names = [e["name"] for e in rows]
         scores = [e["total"]["score"] for e in rows]
-        lo = [e["total"]["score"] - e["total"]["score_ci95"][0] for e in rows]
-        hi = [e["total"]["score_ci95"][1] - e["total"]["score"] for e in rows]
+        lo = [max(0.0, e["total"]["score"] - e["total"]["score_ci95"][0]) for e in rows]
+        hi = [max(0.0, e["total"]["score_ci95"][1] - e["total"]["score"]) for e in rows]
         ax.barh(names, scores, xerr=[lo, hi], color="tab:blue", alpha=0.7)
         ax.axvline(0.5, color="grey", lw=0.8)
         ax.set_xlim(0, 1)
