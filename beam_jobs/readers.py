@@ -34,6 +34,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import tensorflow as tf
 
 from beam_jobs import schema
@@ -261,3 +262,21 @@ def transition_dataset(
     if shuffle_buffer:
         transitions = transitions.shuffle(shuffle_buffer, seed=seed)
     return transitions
+
+
+def unpack_windows(packed: dict) -> dict:
+    """A numpy batch of packed windows (``packed=True``: ``legal_bits``, uint8
+    observations) -> the batch dict learners use: observation int32 [B, L, 72],
+    action int32, legal_mask bool [B, L, 4672], reward / value_target / policy_mask
+    float32, and codes int32 [B, L, M] when present."""
+    batch = {
+        "observation": np.asarray(packed["observation"], np.int32),
+        "action": np.asarray(packed["action"], np.int32),
+        "legal_mask": np.unpackbits(packed["legal_bits"], axis=-1).view(bool),
+        "reward": np.asarray(packed["reward"], np.float32),
+        "value_target": np.asarray(packed["value_target"], np.float32),
+        "policy_mask": np.asarray(packed["policy_mask"], np.float32),
+    }
+    if "codes" in packed:
+        batch["codes"] = np.asarray(packed["codes"], np.int32)
+    return batch

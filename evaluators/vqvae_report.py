@@ -35,27 +35,16 @@ import os
 
 import jax
 import jax.numpy as jnp
-import ml_collections
 import numpy as np
 
 from envs.chess import actions as chess_actions
 from envs.chess import observation as chess_obs
 from learners.common.checkpointing import write_json
 from learners.state_vqvae import data as data_lib
+from learners.state_vqvae.encoding import resolve_checkpoint
 from learners.state_vqvae.learner import restore_state
 from networks import chess_state as cs
 from networks.vector_quantizer import VQ_STATE
-
-
-def resolve_checkpoint(path: str) -> tuple[ml_collections.ConfigDict, str]:
-    """(config, Orbax manager directory) of a workdir / pretrained / checkpoints dir."""
-    path = os.path.abspath(path)
-    for root, ckpt in ((path, os.path.join(path, "checkpoints")), (os.path.dirname(path), path)):
-        cfg = os.path.join(root, "config.json")
-        if os.path.exists(cfg) and os.path.isdir(ckpt):
-            with open(cfg) as f:
-                return ml_collections.ConfigDict(json.load(f)), ckpt
-    raise FileNotFoundError(f"no config.json + checkpoints/ at {path}")
 
 
 def _predict(learner, state, transitions, batch_size):

@@ -40,3 +40,19 @@ def stockfish_path():
         if os.environ.get("CI"):
             raise
         pytest.skip(str(e))
+
+
+@pytest.fixture(scope="module")
+def hybrid_ckpt(tmp_path_factory):
+    """A tiny trained VQHybrid transition-model run (workdir), one per test module."""
+    from tests.actors.test_learned_agents import tiny_checkpoint
+
+    return tiny_checkpoint(tmp_path_factory, "vq_hybrid")
+
+
+@pytest.fixture(scope="module")
+def muzero_ckpt(tmp_path_factory):
+    """A tiny trained MuZeroChess two-player run (workdir), one per test module."""
+    from tests.actors.test_learned_agents import tiny_checkpoint
+
+    return tiny_checkpoint(tmp_path_factory, "muzero_two_player")

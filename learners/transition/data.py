@@ -14,24 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
-import numpy as np
-
 from beam_jobs import readers
-
-
-def unpack(packed: dict) -> dict:
-    """A packed tf.data window batch (``legal_bits``, uint8 observations) -> batch dict."""
-    batch = {
-        "observation": np.asarray(packed["observation"], np.int32),
-        "action": np.asarray(packed["action"], np.int32),
-        "legal_mask": np.unpackbits(packed["legal_bits"], axis=-1).view(bool),
-        "reward": np.asarray(packed["reward"], np.float32),
-        "value_target": np.asarray(packed["value_target"], np.float32),
-        "policy_mask": np.asarray(packed["policy_mask"], np.float32),
-    }
-    if "codes" in packed:
-        batch["codes"] = np.asarray(packed["codes"], np.int32)
-    return batch
 
 
 def record_batches(
@@ -55,7 +38,7 @@ def record_batches(
     )
     dataset = dataset.batch(batch_size, drop_remainder=repeat).prefetch(2)
     for packed in dataset.as_numpy_iterator():
-        yield unpack(packed)
+        yield readers.unpack_windows(packed)
 
 
 def fixed_windows(

@@ -27,23 +27,15 @@ from collections.abc import Iterator
 
 import numpy as np
 
+from beam_jobs import readers
+
 BATCH_KEYS = ("observation", "action", "legal_mask", "reward", "value_target", "policy_mask")
 _END = object()
 
 
 def finalize_batch(packed: dict) -> dict:
     """Packed batch (``legal_bits`` uint8 [B, L, 584], uint8 observations) -> batch dict."""
-    batch = {
-        "observation": packed["observation"].astype(np.int32),
-        "action": np.asarray(packed["action"], np.int32),
-        "legal_mask": np.unpackbits(packed["legal_bits"], axis=-1).view(bool),
-        "reward": np.asarray(packed["reward"], np.float32),
-        "value_target": np.asarray(packed["value_target"], np.float32),
-        "policy_mask": np.asarray(packed["policy_mask"], np.float32),
-    }
-    if "codes" in packed:
-        batch["codes"] = np.asarray(packed["codes"], np.int32)
-    return batch
+    return readers.unpack_windows(packed)
 
 
 class BatchIterator:

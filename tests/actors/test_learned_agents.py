@@ -28,16 +28,6 @@ def tiny_checkpoint(tmp_path_factory, path: str) -> str:
     return workdir
 
 
-@pytest.fixture(scope="module")
-def hybrid_ckpt(tmp_path_factory):
-    return tiny_checkpoint(tmp_path_factory, "vq_hybrid")
-
-
-@pytest.fixture(scope="module")
-def muzero_ckpt(tmp_path_factory):
-    return tiny_checkpoint(tmp_path_factory, "muzero_two_player")
-
-
 def test_imitation_and_qvalue_play_legal_games(hybrid_ckpt, muzero_ckpt):
     for spec in (f"imitation,checkpoint={hybrid_ckpt}", f"qvalue,checkpoint={muzero_ckpt}"):
         agent = make_agent(spec)

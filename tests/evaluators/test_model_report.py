@@ -16,21 +16,10 @@ from envs.chess import actions as chess_actions
 from envs.chess import observation as chess_obs
 from evaluators import model_report
 from learners.transition import losses
-from tests.actors.test_learned_agents import tiny_checkpoint
 from tests.conftest import REPO_ROOT
 from tests.learners.test_transition import real_windows
 
 FIXTURE = os.path.join(REPO_ROOT, "fixtures", "chess", "games.pgn")
-
-
-@pytest.fixture(scope="module")
-def hybrid_ckpt(tmp_path_factory):
-    return tiny_checkpoint(tmp_path_factory, "vq_hybrid")
-
-
-@pytest.fixture(scope="module")
-def muzero_ckpt(tmp_path_factory):
-    return tiny_checkpoint(tmp_path_factory, "muzero_two_player")
 
 
 def with_legal_masks(window: dict) -> dict:
