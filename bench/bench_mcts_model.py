@@ -179,7 +179,8 @@ def acting_rows(checkpoint_spec: str, games: int, sims: int, plies: int):
     for mode, group in (("batched", games), ("sequential", 1)):
         agent = make_agent(f"vq_hybrid,{checkpoint_spec},simulations={sims},seed=0")
         opponent = make_agent("random,seed=1")
-        play_games(agent, opponent, 1, max_plies=4)  # compile
+        for _ in range(games // group):  # warm-up: compiles every padded batch size
+            play_games(agent, opponent, group, max_plies=plies)
         t0 = time.perf_counter()
         moves = 0
         for _ in range(games // group):

@@ -45,10 +45,25 @@ def load_bundle(checkpoint: str) -> ModelBundle:
     return _BUNDLES[checkpoint]
 
 
+def bucket_size(n: int) -> int:
+    """The padded batch size for ``n`` rows: the next power of two (one compiled
+    shape per bucket instead of one per batch size as games of a batch end)."""
+    return 1 << max(0, int(n) - 1).bit_length()
+
+
+def pad_rows(x: np.ndarray, size: int) -> np.ndarray:
+    """``x`` [n, ...] padded to [size, ...] by repeating row 0."""
+    if len(x) == size:
+        return x
+    return np.concatenate([x, np.repeat(x[:1], size - len(x), 0)])
+
+
 def _encode(boards: Sequence[chess.Board]) -> tuple[np.ndarray, np.ndarray]:
+    """(obs int32 [P, 72], legal bool [P, 4672]) padded to P = bucket_size(len)."""
     obs = np.stack([chess_obs.encode_observation(b) for b in boards])
     legal = np.stack([chess_actions.legal_mask(b) for b in boards])
-    return obs, legal
+    size = bucket_size(len(boards))
+    return pad_rows(obs, size), pad_rows(legal, size)
 
 
 class _LearnedAgent(BaseAgent):
@@ -72,7 +87,7 @@ class ImitationAgent(_LearnedAgent):
     def select_moves(self, boards):
         obs, legal = _encode(boards)
         logits = np.asarray(self.bundle.root(obs).prior_logits)
-        best = np.where(legal, logits, -np.inf).argmax(axis=-1)
+        best = np.where(legal, logits, -np.inf).argmax(axis=-1)[: len(boards)]
         return [chess_actions.decode_move(b, a) for b, a in zip(boards, best, strict=True)]
 
 
@@ -86,7 +101,9 @@ class QValueAgent(_LearnedAgent):
             action_rows.append(legal)
             owners.append(np.full(len(legal), i))
         acts = np.concatenate(action_rows)
-        values = self.bundle.step_values(np.concatenate(obs_rows), acts)
+        size = bucket_size(len(acts))
+        obs = pad_rows(np.concatenate(obs_rows), size)
+        values = self.bundle.step_values(obs, pad_rows(acts, size))[: len(acts)]
         owners = np.concatenate(owners)
         moves = []
         for i, board in enumerate(boards):
@@ -163,7 +180,8 @@ class MCTSAgent(_LearnedAgent):
         self._moves_played = 0
 
     def search(self, boards: Sequence[chess.Board]):
-        """The PolicyOutput of one batched search over ``boards``."""
+        """The PolicyOutput of one batched search over ``boards`` (rows beyond
+        ``len(boards)`` are padding up to ``bucket_size``)."""
         obs, legal = _encode(boards)
         root = self.bundle.root(obs)
         self._key, key = jax.random.split(self._key)
@@ -171,7 +189,7 @@ class MCTSAgent(_LearnedAgent):
 
     def select_moves(self, boards):
         out = self.search(boards)
-        counts = np.asarray(out.visit_counts)
+        counts = np.asarray(out.visit_counts)[: len(boards)]
         moves = []
         for board, n in zip(boards, counts, strict=True):
             if self._moves_played < self.sample_moves and n.max() > 0:

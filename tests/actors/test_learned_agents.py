@@ -88,3 +88,12 @@ def test_batched_acting_matches_one_at_a_time(hybrid_ckpt):
     batched = original(boards)
     single = [original([b])[0] for b in boards]
     assert batched == single
+
+
+def test_batches_are_padded_to_power_of_two_buckets():
+    from actors.agents.learned import bucket_size, pad_rows
+
+    assert [bucket_size(n) for n in (1, 2, 3, 4, 5, 8, 9, 33)] == [1, 2, 4, 4, 8, 8, 16, 64]
+    x = np.arange(6).reshape(3, 2)
+    np.testing.assert_array_equal(pad_rows(x, 4), [[0, 1], [2, 3], [4, 5], [0, 1]])
+    assert pad_rows(x, 3) is x
