@@ -3,6 +3,7 @@ Stockfish level 0, through ``evaluators.match`` and through ``actors.uci``."""
 
 from __future__ import annotations
 
+import pathlib
 import sys
 
 import chess
@@ -24,7 +25,7 @@ def _spec(label: str, simulations: int = 8) -> str:
 
 def test_every_committed_checkpoint_exists():
     for path in PATHS:
-        run = REPO_ROOT / "pretrained" / f"transition_{path}_cpu_small"
+        run = pathlib.Path(REPO_ROOT) / "pretrained" / f"transition_{path}_cpu_small"
         assert (run / "config.json").exists() and (run / "MODEL_CARD.md").exists(), run
         assert any((run / "checkpoints").iterdir()), run
 
