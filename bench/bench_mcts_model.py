@@ -130,29 +130,41 @@ def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work):
         else:
             n_dec, n_ch = int(out.num_decision_calls), int(out.num_chance_calls)
 
-        @jax.jit
-        def network_alone(params, state, fns=fns, n_dec=n_dec, n_ch=n_ch):
-            emb = fns.root_embedding(state)
+        if name == "mctx":  # every call on the whole batch
+            plan = [(batch, n_dec, n_ch)]
+        else:  # the sub-batch sizes the search actually evaluated
+            hist = jax.device_get(out.call_histogram)
+            plan = [
+                (int(size), int(d), int(c))
+                for size, d, c in zip(hist["sizes"], hist["decision"], hist["chance"], strict=True)
+                if size > 0 and (d or c)
+            ]
+        net = 0.0
+        for size, nd, nc in plan:
 
-            def dec(i, carry):
-                e, acc = carry
-                o, after = fns.decision_fn(params, key, (jnp.arange(batch) * 97 + i) % 4672, e)
-                return jax.tree_util.tree_map(lambda a, b: a + 0 * b, e, after), acc + jnp.sum(
-                    o.afterstate_value
-                )
+            @jax.jit
+            def network_alone(params, state, fns=fns, nd=nd, nc=nc, size=size):
+                emb = fns.root_embedding(state[:size])
 
-            def ch(i, carry):
-                e, acc = carry
-                o, nxt = fns.chance_fn(params, key, jnp.zeros(batch, jnp.int32) + i % 2, e)
-                return jax.tree_util.tree_map(lambda a, b: a + 0 * b, e, nxt), acc + jnp.sum(
-                    o.value
-                )
+                def dec(i, carry):
+                    e, acc = carry
+                    act = (jnp.arange(size) * 97 + i) % 4672
+                    o, after = fns.decision_fn(params, key, act, e)
+                    e = jax.tree_util.tree_map(lambda a, b: a + 0 * b, e, after)
+                    return e, acc + jnp.sum(o.afterstate_value)
 
-            carry = jax.lax.fori_loop(0, n_dec, dec, (emb, 0.0))
-            carry = jax.lax.fori_loop(0, n_ch, ch, carry)
-            return carry[1]
+                def ch(i, carry):
+                    e, acc = carry
+                    o, nxt = fns.chance_fn(params, key, jnp.zeros(size, jnp.int32) + i % 2, e)
+                    e = jax.tree_util.tree_map(lambda a, b: a + 0 * b, e, nxt)
+                    return e, acc + jnp.sum(o.value)
 
-        net, _ = timed(lambda na=network_alone: na(bundle.params, root.embedding), repeats)
+                carry = jax.lax.fori_loop(0, nd, dec, (emb, 0.0))
+                carry = jax.lax.fori_loop(0, nc, ch, carry)
+                return carry[1]
+
+            t, _ = timed(lambda na=network_alone: na(bundle.params, root.embedding), repeats)
+            net += t
         rows.append(
             {
                 "impl": name,
