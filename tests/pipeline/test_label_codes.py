@@ -159,3 +159,36 @@ def test_bad_inputs_name_the_input(tmp_path):
 
         CodeLabeller(str(tmp_path / "no-model")).load()
     assert not glob.glob(os.path.join(tmp_path, "*"))
+
+
+def test_program_labelling_node_labels_once_then_skips(single_dataset, tmp_path, caplog):  # noqa: F811
+    import logging
+
+    from configs import pipeline as pipeline_configs
+    from pipeline import nodes
+    from pipeline.stages import build_program
+
+    raw, _ = single_dataset
+    shard = tmp_path / "in" / "validation" / f"trajectories-00000-of-00001{schema.RECORD_SUFFIX}"
+    shard.parent.mkdir(parents=True)
+    records = list(iter_records(schema.shard_pattern(str(raw), "validation")))[:3]
+    options = tf.io.TFRecordOptions(compression_type=schema.COMPRESSION)
+    with tf.io.TFRecordWriter(str(shard), options) as w:
+        for r in records:
+            w.write(r)
+    # the program puts the labeller between the stages and feeds its output onward
+    config = pipeline_configs.get_config("cpu_small")
+    config.workdir = str(tmp_path / "prog")
+    program = build_program(config, ("labelling", "transition"))
+    labeller = program.node("code_labeller")
+    assert "code_labeller" in program.node("transition_learner").after
+    assert labeller.kwargs["checkpoint"] == config.labelling.checkpoint
+    out = str(tmp_path / "prog" / "labelled")
+    kwargs = dict(checkpoint=PRETRAINED, records=[str(shard)], output_dir=out)
+    nodes.code_labelling_node(None, **kwargs)
+    first = (tmp_path / "prog" / "labelled" / "labelling.json").stat().st_mtime_ns
+    assert len(_by_id(schema.shard_pattern(out, "validation"))) == 3
+    with caplog.at_level(logging.INFO, logger="pipeline.nodes"):
+        nodes.code_labelling_node(None, **kwargs)  # a restarted node: nothing to redo
+    assert "nothing to do" in caplog.text
+    assert (tmp_path / "prog" / "labelled" / "labelling.json").stat().st_mtime_ns == first
