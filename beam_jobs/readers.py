@@ -165,13 +165,14 @@ def make_window(
     }
     padding = tf.logical_not(valid)[:, None]
     if num_codebooks:
-        tf.debugging.assert_equal(
+        labelled = tf.debugging.assert_equal(
             traj["num_codebooks"],
             num_codebooks,
             message=f"records must be labelled with {num_codebooks} codebooks "
             "(run the code-labelling job: python -m pipeline.label_codes)",
         )
-        codes = tf.reshape(tf.gather(traj["codes"], clipped), [length, num_codebooks])
+        with tf.control_dependencies([labelled]):  # check before gathering from the codes
+            codes = tf.reshape(tf.gather(traj["codes"], clipped), [length, num_codebooks])
         window["codes"] = tf.where(padding, 0, codes)
     if packed:
         bits = packed_legal_bits(traj, clipped)

@@ -11,20 +11,20 @@ from envs.chess import actions, observation
 from evaluators import vqvae_report
 from learners.state_vqvae import data as data_lib
 from learners.state_vqvae.learner import StateVQVAELearner, model_config, restore_state
-from tests.learners.test_state_vqvae_learner import PGN
+from tests.learners.test_state_vqvae_learner import PGN, tiny_config
 
 
 def tiny_factorised_config():
     c = configs.get_config("cpu_small_factorised")
-    c.batch_size = 16
-    c.model.num_blocks = 1
+    base = tiny_config()  # the non-factorised tiny model, plus the agent set below
+    for key in ("batch_size", "checkpoint_every", "log_every", "eval_every", "usage_window"):
+        c[key] = base[key]
+    c.tensorboard = False
+    c.prefetch = 0
+    c.model.update({k: v for k, v in base.model.items() if k in c.model})
     c.model.agent_num_blocks = 1
-    c.model.hidden = 16
-    c.model.bottleneck = 8
-    c.model.latent_channels = 4
-    c.model.field_head_hidden = 16
-    c.vq.num_codes = 8
-    c.vq.code_dim = 8
+    c.vq.num_codes = base.vq.num_codes
+    c.vq.code_dim = base.vq.code_dim
     # 16 agent codes per codebook: one codebook alone can tell the 16 actions apart.
     # A fast-tracking quantiser (low EMA decay) so that codes follow the encoder
     # of a tiny model trained at a high learning rate instead of collapsing.
@@ -33,12 +33,6 @@ def tiny_factorised_config():
     c.agent_vq.decay = 0.8
     c.vq.decay = 0.8
     c.optim.learning_rate = 1e-2
-    c.checkpoint_every = 3
-    c.log_every = 2
-    c.eval_every = 3
-    c.usage_window = 4
-    c.tensorboard = False
-    c.prefetch = 0
     return c
 
 

@@ -47,6 +47,18 @@ def _by_id(pattern):
     return {(t.game_id, t.color): t for t in map(schema.deserialize, iter_records(pattern))}
 
 
+def _small_shard(raw, directory, split: str, count: int):
+    """The first ``count`` records of the fixture dataset's validation split as one shard."""
+    shard = directory / split / f"trajectories-00000-of-00001{schema.RECORD_SUFFIX}"
+    shard.parent.mkdir(parents=True)
+    records = list(iter_records(schema.shard_pattern(str(raw), "validation")))[:count]
+    options = tf.io.TFRecordOptions(compression_type=schema.COMPRESSION)
+    with tf.io.TFRecordWriter(str(shard), options) as w:
+        for r in records:
+            w.write(r)
+    return shard
+
+
 @pytest.fixture(scope="module")
 def labelled(single_dataset, tmp_path_factory):  # noqa: F811
     raw, _ = single_dataset
@@ -118,13 +130,7 @@ def test_real_labeller_codes_equal_direct_encoding(single_dataset, tmp_path):  #
     from learners.state_vqvae.encoding import CodeLabeller
 
     raw, _ = single_dataset
-    shard = tmp_path / "in" / "train" / f"trajectories-00000-of-00001{schema.RECORD_SUFFIX}"
-    shard.parent.mkdir(parents=True)
-    records = list(iter_records(schema.shard_pattern(str(raw), "validation")))[:6]
-    options = tf.io.TFRecordOptions(compression_type=schema.COMPRESSION)
-    with tf.io.TFRecordWriter(str(shard), options) as w:
-        for r in records:
-            w.write(r)
+    shard = _small_shard(raw, tmp_path / "in", "train", 6)
     label_codes.run(
         ["--checkpoint", PRETRAINED, "--records", str(shard), "--output_dir", str(tmp_path / "out")]
     )
@@ -169,13 +175,7 @@ def test_program_labelling_node_labels_once_then_skips(single_dataset, tmp_path,
     from pipeline.stages import build_program
 
     raw, _ = single_dataset
-    shard = tmp_path / "in" / "validation" / f"trajectories-00000-of-00001{schema.RECORD_SUFFIX}"
-    shard.parent.mkdir(parents=True)
-    records = list(iter_records(schema.shard_pattern(str(raw), "validation")))[:3]
-    options = tf.io.TFRecordOptions(compression_type=schema.COMPRESSION)
-    with tf.io.TFRecordWriter(str(shard), options) as w:
-        for r in records:
-            w.write(r)
+    shard = _small_shard(raw, tmp_path / "in", "validation", 3)
     # the program puts the labeller between the stages and feeds its output onward
     config = pipeline_configs.get_config("cpu_small")
     config.workdir = str(tmp_path / "prog")
