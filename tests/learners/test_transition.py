@@ -83,7 +83,7 @@ def test_hybrid_path_batch_layout_by_hand():
 def test_each_variant_learns_a_fixed_batch(path):
     config = tiny_config(path)
     learner = TransitionLearner(config)
-    window = real_windows(8, config.unroll_steps)
+    window = real_windows(8, config.unroll_steps, num_codebooks=config.model.num_codebooks or 2)
     state = learner.init(window)
     batch = learner.to_path_batch(window)
     first = None
