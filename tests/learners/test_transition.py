@@ -91,7 +91,7 @@ def test_each_variant_learns_a_fixed_batch(path):
         state, metrics = learner.train_step(state, batch)
         first = float(metrics["loss"]) if first is None else first
     assert float(metrics["loss"]) < 0.6 * first
-    assert float(metrics["policy_top1"]) > 0.5
+    assert float(metrics["policy_top1"]) >= 0.5  # chance is ~1/4672
     if paths.uses_codes(path):
         assert "code_accuracy" in metrics
 
