@@ -71,15 +71,32 @@ def positions(batch: int, seed: int = 0):
     return boards, obs, legal
 
 
-def timed(fn, repeats: int):
-    fn()  # compile
-    times = []
-    out = None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = jax.block_until_ready(fn())
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
+def network_alone_fn(fns, key, size: int, nd: int, nc: int):
+    """Jitted ``(params, root_embedding) -> scalar``: ``nd`` decision then ``nc`` chance
+    calls on ``size`` rows, the work a search's call plan asks of the network."""
+
+    @jax.jit
+    def network_alone(params, state):
+        emb = fns.root_embedding(state[:size])
+
+        def dec(i, carry):
+            e, acc = carry
+            act = (jnp.arange(size) * 97 + i) % 4672
+            o, after = fns.decision_fn(params, key, act, e)
+            e = jax.tree_util.tree_map(lambda a, b: a + 0 * b, e, after)
+            return e, acc + jnp.sum(o.afterstate_value)
+
+        def ch(i, carry):
+            e, acc = carry
+            o, nxt = fns.chance_fn(params, key, jnp.zeros(size, jnp.int32) + i % 2, e)
+            e = jax.tree_util.tree_map(lambda a, b: a + 0 * b, e, nxt)
+            return e, acc + jnp.sum(o.value)
+
+        carry = jax.lax.fori_loop(0, nd, dec, (emb, 0.0))
+        carry = jax.lax.fori_loop(0, nc, ch, carry)
+        return carry[1]
+
+    return network_alone
 
 
 def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work):
@@ -124,7 +141,7 @@ def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work):
             )
 
         args = (bundle.params, key, root.prior_logits, root.value, root.embedding, invalid)
-        wall, out = timed(lambda run=run, args=args: run(*args), repeats)
+        out = jax.block_until_ready(run(*args))  # compile; the call plan comes from this run
         if name == "mctx":
             n_dec = n_ch = sims
         else:
@@ -139,32 +156,20 @@ def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work):
                 for size, d, c in zip(hist["sizes"], hist["decision"], hist["chance"], strict=True)
                 if size > 0 and (d or c)
             ]
-        net = 0.0
-        for size, nd, nc in plan:
-
-            @jax.jit
-            def network_alone(params, state, fns=fns, nd=nd, nc=nc, size=size):
-                emb = fns.root_embedding(state[:size])
-
-                def dec(i, carry):
-                    e, acc = carry
-                    act = (jnp.arange(size) * 97 + i) % 4672
-                    o, after = fns.decision_fn(params, key, act, e)
-                    e = jax.tree_util.tree_map(lambda a, b: a + 0 * b, e, after)
-                    return e, acc + jnp.sum(o.afterstate_value)
-
-                def ch(i, carry):
-                    e, acc = carry
-                    o, nxt = fns.chance_fn(params, key, jnp.zeros(size, jnp.int32) + i % 2, e)
-                    e = jax.tree_util.tree_map(lambda a, b: a + 0 * b, e, nxt)
-                    return e, acc + jnp.sum(o.value)
-
-                carry = jax.lax.fori_loop(0, nd, dec, (emb, 0.0))
-                carry = jax.lax.fori_loop(0, nc, ch, carry)
-                return carry[1]
-
-            t, _ = timed(lambda na=network_alone: na(bundle.params, root.embedding), repeats)
-            net += t
+        alone = [network_alone_fn(fns, key, size, nd, nc) for size, nd, nc in plan]
+        for fn in alone:  # compile
+            jax.block_until_ready(fn(bundle.params, root.embedding))
+        walls, nets = [], []
+        for _ in range(repeats):  # search and network alone side by side, round by round
+            t0 = time.perf_counter()
+            jax.block_until_ready(run(*args))
+            walls.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            for fn in alone:
+                jax.block_until_ready(fn(bundle.params, root.embedding))
+            nets.append(time.perf_counter() - t0)
+        wall, net = statistics.median(walls), statistics.median(nets)
+        outside = statistics.median(max(0.0, 1 - n / w) for w, n in zip(walls, nets, strict=True))
         rows.append(
             {
                 "impl": name,
@@ -173,7 +178,10 @@ def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work):
                 "wall_s": round(wall, 4),
                 "sims_per_s": round(batch * sims / wall, 1),
                 "network_alone_s": round(net, 4),
-                "outside_network": round(max(0.0, 1 - net / wall), 3),
+                "outside_network": round(outside, 3),
+                "outside_network_rounds": [
+                    round(max(0.0, 1 - n / w), 3) for w, n in zip(walls, nets, strict=True)
+                ],
                 "decision_calls": n_dec,
                 "chance_calls": n_ch,
                 "chance_outcomes": None if name == "mctx" else top_k,

@@ -143,13 +143,21 @@ def call_if_needed(needed, fn, params, key, action, embedding, num_buckets: int 
         return out, jnp.any(needed).astype(jnp.int32)
     count = jnp.sum(needed.astype(jnp.int32))
     order = jnp.argsort(~needed, stable=True)  # roots that need the call first
+    # Position of each root in ``order`` (a stable partition), so results come
+    # back by a gather: XLA:CPU lowers a row scatter to a loop of tiny ops.
+    position = jnp.where(
+        needed,
+        jnp.cumsum(needed.astype(jnp.int32)) - 1,
+        count + jnp.cumsum((~needed).astype(jnp.int32)) - 1,
+    )
 
     def _sub_batch(size):
         def run():
             idx = order[:size]
             take = lambda x: x[idx]  # noqa: E731
             out = fn(params, key, action[idx], jax.tree_util.tree_map(take, embedding))
-            return jax.tree_util.tree_map(lambda z, y: z.at[idx].set(y), _zeros(), out)
+            back = jnp.minimum(position, size - 1)  # rows beyond the sub-batch: ignored
+            return jax.tree_util.tree_map(lambda y: y[back], out)
 
         return run
 

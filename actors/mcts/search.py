@@ -85,6 +85,13 @@ def traverse(tree: tree_lib.Tree, config: base.SearchConfig, max_depth: int):
     return node, slot, child, depth
 
 
+def _one_hot(index, size: int):
+    """``[B, size]`` bool, True at ``index[b]``. Per-root writes go through masks
+    like this one: XLA:CPU turns a ``[B]``-row scatter into a loop of tiny ops,
+    which cost more than the whole masked select."""
+    return jnp.arange(size, dtype=index.dtype)[None, :] == index[:, None]
+
+
 def backup(tree: tree_lib.Tree, leaf, leaf_value, value_sign: float) -> tree_lib.Tree:
     """Adds ``leaf_value`` ``[B]`` at ``leaf`` ``[B]`` and backs it up to the roots."""
     b = jnp.arange(leaf.shape[0])
@@ -94,8 +101,9 @@ def backup(tree: tree_lib.Tree, leaf, leaf_value, value_sign: float) -> tree_lib
         n = visits[b, node]
         v = values[b, node]
         v_new = (v * n + g) / (n + 1.0)
-        values = values.at[b, node].set(jnp.where(active, v_new, v))
-        visits = visits.at[b, node].set(jnp.where(active, n + 1, n))
+        here = _one_hot(node, values.shape[1]) & active[:, None]
+        values = jnp.where(here, v_new[:, None], values)
+        visits = jnp.where(here, (n + 1)[:, None], visits)
         q = rewards[b, node] + discounts[b, node] * value_sign * v_new
         upd = active & (node != tree_lib.ROOT_INDEX)
         lo = jnp.where(upd, jnp.minimum(lo, q), lo)
@@ -206,11 +214,13 @@ def _simulate(sim, carry, *, params, model: dict[str, Any], config, max_depth, n
         )
     link_root = expand & at_root
     link_inner = expand & ~at_root
-    updates["root_children_index"] = tree.root_children_index.at[b, rslot].set(
-        jnp.where(link_root, new_index, tree.root_children_index[b, rslot])
+    num_root_slots, num_nodes = tree.root_children_index.shape[1], tree.children_index.shape[1]
+    updates["root_children_index"] = jnp.where(
+        _one_hot(rslot, num_root_slots) & link_root[:, None], new_index, tree.root_children_index
     )
-    updates["children_index"] = tree.children_index.at[b, parent, islot].set(
-        jnp.where(link_inner, new_index, tree.children_index[b, parent, islot])
+    inner_edge = _one_hot(parent, num_nodes)[:, :, None] & _one_hot(islot, num_slots)[:, None, :]
+    updates["children_index"] = jnp.where(
+        inner_edge & link_inner[:, None, None], new_index, tree.children_index
     )
     tree = tree.replace(**updates)
 

@@ -10,8 +10,6 @@ into memory (cached as ``.npz`` under ``config.data.cache_dir``).
 
 from __future__ import annotations
 
-import hashlib
-import os
 import sys
 
 from absl import app, flags
@@ -29,31 +27,6 @@ def _log(msg: str) -> None:
     print(msg, flush=True)
 
 
-def _cache_path(cache_dir: str, pattern: str, max_games: int) -> str | None:
-    if not cache_dir:
-        return None
-    tag = hashlib.sha1(f"{pattern}|{max_games}".encode()).hexdigest()[:10]
-    return os.path.join(cache_dir, f"transitions_{tag}.npz")
-
-
-def load_pgn_data(config):
-    """(train Transitions, valid Transitions) for ``data.source == "pgn"``."""
-    d = config.data
-    train = data_lib.cached_pgn_transitions(
-        d.train_pgn,
-        d.train_max_games or None,
-        _cache_path(d.cache_dir, d.train_pgn, d.train_max_games),
-    )
-    valid = data_lib.cached_pgn_transitions(
-        d.valid_pgn,
-        d.valid_max_games or None,
-        _cache_path(d.cache_dir, d.valid_pgn, d.valid_max_games),
-    )
-    if d.valid_max_samples:
-        valid = valid.slice(d.valid_max_samples)
-    return train, valid
-
-
 def main(argv):
     del argv
     config = _CONFIG.value
@@ -63,7 +36,7 @@ def main(argv):
             "iterators through StateVQVAELearner.train(make_iterator=...) and data.adapt_iterator"
         )
     _log(f"loading transitions from {config.data.train_pgn} ...")
-    train, valid = load_pgn_data(config)
+    train, valid = data_lib.load_pgn_data(config)
     _log(f"train transitions {len(train)}, valid transitions {len(valid)}")
     learner = StateVQVAELearner(config)
 

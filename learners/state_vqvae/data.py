@@ -20,6 +20,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import glob
+import hashlib
 import io
 import lzma
 import os
@@ -260,3 +261,29 @@ def records_transitions(pattern: str, max_trajectories: int | None = None) -> Tr
         next_obs=np.concatenate(nxt).astype(_STORE_DTYPE),
         reply=np.full_like(action, -1),
     )
+
+
+def cache_path(cache_dir: str, pattern: str, max_games: int) -> str | None:
+    """``.npz`` cache file of the transitions of ``max_games`` games of ``pattern``."""
+    if not cache_dir:
+        return None
+    tag = hashlib.sha1(f"{pattern}|{max_games}".encode()).hexdigest()[:10]
+    return os.path.join(cache_dir, f"transitions_{tag}.npz")
+
+
+def load_pgn_data(config):
+    """(train Transitions, valid Transitions) for ``data.source == "pgn"``."""
+    d = config.data
+    train = cached_pgn_transitions(
+        d.train_pgn,
+        d.train_max_games or None,
+        cache_path(d.cache_dir, d.train_pgn, d.train_max_games),
+    )
+    valid = cached_pgn_transitions(
+        d.valid_pgn,
+        d.valid_max_games or None,
+        cache_path(d.cache_dir, d.valid_pgn, d.valid_max_games),
+    )
+    if d.valid_max_samples:
+        valid = valid.slice(d.valid_max_samples)
+    return train, valid
