@@ -94,16 +94,15 @@ class Tree:
         """Root statistics scattered back to the full action space ``[B, A]``."""
         batch, num_actions = self.root_invalid_actions.shape
         visits, q = self.root_child_stats(value_sign)
-        valid = ~self.root_slot_invalid
-        rows = jnp.arange(batch)[:, None]
-        act = jnp.maximum(self.root_action, 0)
         dtype = self.node_values.dtype
-        counts = (
-            jnp.zeros((batch, num_actions), dtype)
-            .at[rows, act]
-            .add(jnp.where(valid, visits, 0).astype(dtype))
-        )
-        qvalues = jnp.zeros((batch, num_actions), dtype).at[rows, act].add(jnp.where(valid, q, 0.0))
+        visits = jnp.where(self.root_slot_invalid, 0, visits).astype(dtype)
+        q = jnp.where(self.root_slot_invalid, 0.0, q)
+        if self.root_action.shape[1] == num_actions:  # identity map (see compact_root)
+            counts, qvalues = visits, q
+        else:
+            slot, found = slots_of_actions(self.root_action, num_actions)
+            counts = jnp.where(found, jnp.take_along_axis(visits, slot, axis=1), 0.0)
+            qvalues = jnp.where(found, jnp.take_along_axis(q, slot, axis=1), 0.0)
         total = jnp.sum(counts, axis=-1, keepdims=True)
         probs = jnp.where(total > 0, counts / jnp.maximum(total, 1), 1.0 / num_actions)
         return base.SearchSummary(
@@ -112,6 +111,27 @@ class Tree:
             value=self.node_values[:, ROOT_INDEX],
             qvalues=qvalues,
         )
+
+
+def slots_of_actions(root_action, num_actions: int):
+    """Inverse of the root's slot -> action map, by sorting (no scatter: XLA:CPU
+    lowers a ``[B, R]`` scatter to a loop of ``B * R`` tiny steps).
+
+    Args:
+      root_action: ``[B, R]`` int32, distinct actions per row (``compact_root``).
+      num_actions: ``A``.
+
+    Returns:
+      ``(slot [B, A] int32, found [B, A] bool)``: the slot holding action ``a``
+      where ``found``, else an arbitrary slot.
+    """
+    order = jnp.argsort(root_action, axis=1).astype(jnp.int32)
+    ordered = jnp.take_along_axis(root_action, order, axis=1)
+    queries = jnp.arange(num_actions, dtype=root_action.dtype)
+    pos = jax.vmap(lambda row: jnp.searchsorted(row, queries, method="sort"))(ordered)
+    pos = jnp.minimum(pos, root_action.shape[1] - 1).astype(jnp.int32)
+    found = jnp.take_along_axis(ordered, pos, axis=1) == queries[None, :]
+    return jnp.take_along_axis(order, pos, axis=1), found
 
 
 def same_structure(a, b) -> bool:

@@ -164,3 +164,17 @@ def test_sub_batch_buckets_give_identical_results():
     assert hist.sum() == 2 * 16
     assert hist[1:4].sum() > 0  # some calls ran on a sub-batch
     assert int(one.num_decision_calls) == int(four.num_decision_calls)
+
+
+def test_slots_of_actions_inverts_the_root_slot_map():
+    rng = np.random.default_rng(3)
+    num_actions, slots = 50, 12
+    root_action = np.stack([rng.choice(num_actions, slots, replace=False) for _ in range(4)])
+    slot, found = tree_lib.slots_of_actions(jnp.asarray(root_action, jnp.int32), num_actions)
+    slot, found = np.asarray(slot), np.asarray(found)
+    for b in range(4):
+        expected = np.zeros(num_actions, bool)
+        expected[root_action[b]] = True
+        np.testing.assert_array_equal(found[b], expected)
+        for s, a in enumerate(root_action[b]):
+            assert slot[b, a] == s

@@ -1,0 +1,40 @@
+"""Train the maze A2C agent and log every episode its actors play (resumable).
+
+    python -m learners.maze_a2c --config configs/maze_a2c.py:cpu_small \
+        --workdir W --episodes_dir D [--config.total_env_steps=...]
+
+Rerunning the same command resumes from the latest checkpoint in ``W`` and
+continues each env seed's episode numbering from the files in ``D``.
+"""
+
+from __future__ import annotations
+
+from absl import app, flags
+from ml_collections import config_flags
+
+from actors.maze_collection import collector_from_config
+from learners.maze_a2c.learner import train
+
+_CONFIG = config_flags.DEFINE_config_file("config", None, "maze A2C config file.")
+_WORKDIR = flags.DEFINE_string("workdir", None, "checkpoints and logs")
+_EPISODES_DIR = flags.DEFINE_string("episodes_dir", None, "where episode .npz files go")
+flags.mark_flags_as_required(["config", "workdir", "episodes_dir"])
+
+
+def _log(msg: str) -> None:
+    print(msg, flush=True)
+
+
+def main(argv):
+    del argv
+    config = _CONFIG.value
+    train(
+        config,
+        lambda apply_fn: collector_from_config(config, _EPISODES_DIR.value, apply_fn),
+        _WORKDIR.value,
+        log_fn=_log,
+    )
+
+
+if __name__ == "__main__":
+    app.run(main)
