@@ -1,0 +1,92 @@
+"""MBRE of the configured samplers on the test episodes.
+
+    python -m evaluators.mbre --config configs/mbre.py:cpu_small --out DIR \
+        [--set episodes='EPISODES/*.npz' --set 'samplers=["repeat_last"]' ...]
+
+Writes ``DIR/mbre.json``::
+
+    {config, normalisation, models: {NAME: {k, t0, t_max, T, cumulative: {mean,
+     stderr}, target: {mean, stderr}, episodes, deterministic, sampled_frames,
+     sample_seconds, frames_per_second}}}
+
+and ``DIR/mbre.png`` (cumulative and target-frame panels), ``DIR/rollouts.png``
+(ground truth of the first episode over each model's rollouts from its prefix).
+Bad inputs exit with a message naming the input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+
+from evaluators import mbre
+from evaluators.mbre import plots, samplers
+from evaluators.vqvae_sweep import apply_overrides, load_config
+
+NORMALISATION = (
+    "per-frame error = sum over pixels and channels of (s - G)^2 on [0, 1] pixels / (H*W*C); "
+    "cumulative[T] = min over k of sum_{t=t0}^{T} error(t); target[T] = min over k of "
+    "error(T); min over k per T and per curve; mean and standard error over episodes"
+)
+
+
+def run(config, out: str, log_fn=print) -> dict:
+    """Evaluates, writes mbre.json / mbre.png / rollouts.png under ``out``; returns the JSON."""
+    episodes = mbre.load_episodes(config.episodes, config.max_episodes)
+    mbre.check_inputs(episodes, config.t0, config.t_max, config.k)
+    models = [samplers.make_sampler(spec, episodes) for spec in config.samplers]
+    log_fn(f"{len(episodes)} episodes from {config.episodes}; samplers {list(config.samplers)}")
+    results = mbre.evaluate(
+        models,
+        episodes,
+        config.t0,
+        config.t_max,
+        config.k,
+        np.random.default_rng(config.seed),
+        chunk=config.sample_chunk,
+    )
+    os.makedirs(out, exist_ok=True)
+    summary = {"config": config.to_dict(), "normalisation": NORMALISATION, "models": results}
+    with open(os.path.join(out, "mbre.json"), "w") as f:
+        json.dump(summary, f, indent=1)
+    plots.plot_mbre(results, os.path.join(out, "mbre.png"), log_y=config.log_y)
+    truth = np.asarray(episodes[0]["frames"])[: config.t_max]
+    rows, labels = [], ["ground truth"]
+    for i, model in enumerate(models):
+        samples = mbre.rollouts(
+            model, episodes[0], config.t0, config.t_max, config.rollout_samples, config.seed + i
+        )
+        rows.extend(samples)
+        labels.extend(f"{model.name} #{j}" for j in range(len(samples)))
+    strip, columns = plots.rollout_strip(truth, rows, config.t0, config.rollout_every)
+    plots.save_strip(strip, labels, columns, os.path.join(out, "rollouts.png"))
+    for name, r in results.items():
+        log_fn(
+            f"{name}: k={r['k']} cumulative MBRE at T={config.t_max - 1} "
+            f"{r['cumulative']['mean'][-1]:.4g}, target {r['target']['mean'][-1]:.4g}"
+        )
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m evaluators.mbre", description=__doc__)
+    p.add_argument("--config", required=True, help="configs/mbre.py:VARIANT")
+    p.add_argument("--out", required=True)
+    p.add_argument("--set", action="append", default=[], help="key=value (JSON values)")
+    args = p.parse_args(argv)
+    try:
+        config = load_config(args.config)
+        apply_overrides(config, args.set)
+        run(config, args.out)
+    except (ValueError, FileNotFoundError) as e:
+        sys.exit(f"mbre: {e}")
+    print(f"wrote {os.path.join(args.out, 'mbre.json')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
