@@ -5,10 +5,11 @@ Fed by ANY iterator of batch dicts ``{"frames": uint8 [B, S, S, 3]}`` (see
 
 ``FrameVQVAELearner`` holds the model, Adam (exponential learning-rate decay,
 optional global-norm clipping) and jitted pure steps on ``TrainState``. ``train``
-is the resumable loop: it restores the latest Orbax checkpoint of ``workdir``,
-asks ``make_iterator(start_step)`` for data from that step on, checkpoints every
-``checkpoint_every`` steps, logs scalars (TensorBoard + ``metrics.jsonl``) every
-``log_every`` steps and validates every ``eval_every`` steps. All randomness of a
+is the shared resumable loop (``learners.common.training``): it restores the
+latest Orbax checkpoint of ``workdir``, asks ``make_iterator(start_step)`` for
+data from that step on, checkpoints every ``checkpoint_every`` steps, logs
+scalars (TensorBoard + ``metrics.jsonl``) every ``log_every`` steps and
+validates every ``eval_every`` steps. All randomness of a
 step is ``fold_in(PRNGKey(seed), step)``, so with batches that depend only on
 the step (``data.random_batches``) a resumed run reproduces an uninterrupted one.
 
@@ -27,7 +28,6 @@ whole validation pass, ``num_samples``.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from typing import Any
 
@@ -38,9 +38,8 @@ import ml_collections
 import numpy as np
 import optax
 
-from learners.common.checkpointing import Checkpointer, write_json
-from learners.common.loop import Prefetcher, StepTimer, WindowedUsage
-from learners.common.summary import SummaryWriter
+from learners.common.checkpointing import Checkpointer
+from learners.common.training import interval_usage, run_training, timing_note
 from networks.frame_vqvae import (
     FrameVQVAE,
     FrameVQVAEConfig,
@@ -245,83 +244,49 @@ class FrameVQVAELearner:
           log_fn: where progress lines go (None: silent).
         """
         c = self.config
-        num_steps = c.num_steps if num_steps is None else num_steps
-        ckpt = writer = None
-        if workdir:
-            ckpt = Checkpointer(f"{workdir}/checkpoints", c.checkpoint_every, c.keep_checkpoints)
-            writer = SummaryWriter(workdir, tensorboard=c.tensorboard)
-            write_json(f"{workdir}/config.json", c.to_dict())
-        start = ckpt.latest_step() if ckpt is not None else None
-        start = 0 if start is None else int(start)
-        iterator = make_iterator(start)
-        if c.get("prefetch", 0):
-            iterator = Prefetcher(iterator, c.prefetch)
-        timer = StepTimer()
-        batch = timer.timed_next(iterator)
-        state = self.init(batch)
-        if ckpt is not None and start > 0:
-            state = ckpt.restore(state, start)
-            if log_fn:
-                log_fn(f"resumed from step {start}")
-        usage = WindowedUsage(max(1, c.usage_window // max(1, c.log_every)))
-        acc_counts = acc_restarts = None
-        step = int(state.step)
-        t_log = time.time()
-        while step < num_steps:
-            if batch is None:
-                batch = timer.timed_next(iterator)
-            state, metrics = self.train_step(state, self.device_batch(batch))
-            batch = None
-            step += 1
-            timer.step_done()
-            counts, r = metrics["counts"], metrics["restarts"]
-            acc_counts = counts if acc_counts is None else acc_counts + counts
-            acc_restarts = r if acc_restarts is None else acc_restarts + r
-            if step % c.log_every == 0 or step == num_steps:
-                m = jax.device_get(metrics)
-                usage.add(jax.device_get(acc_counts))
-                scalars = {k: float(v) for k, v in m.items() if np.ndim(v) == 0}
-                scalars["usage"] = float(usage.fraction_used()[0])
-                scalars["restarts"] = float(jax.device_get(acc_restarts))
-                acc_counts = acc_restarts = None
-                timing = timer.summary()
-                scalars.update(timing)
-                scalars["samples_per_sec"] = timing["steps_per_sec"] * c.batch_size
-                timer.reset()
-                if writer is not None:
-                    writer.scalars(step, scalars, prefix="train/")
-                if log_fn:
-                    log_fn(
-                        f"step {step} loss {scalars['loss']:.5f} mse {scalars['mse']:.5f} "
-                        f"psnr {scalars['psnr']:.2f} dB ppl {scalars['perplexity']:.1f} "
-                        f"usage {scalars['usage']:.3f} restarts {scalars['restarts']:.0f} "
-                        f"steps/s {timing['steps_per_sec']:.2f} "
-                        f"wait {timing['data_wait_fraction']:.3f} ({time.time() - t_log:.0f}s)"
-                    )
-                t_log = time.time()
-            if make_valid_batches is not None and (step % c.eval_every == 0 or step == num_steps):
-                t0 = time.perf_counter()
-                v = self.evaluate(state, make_valid_batches())
-                if writer is not None:
-                    writer.scalars(step, v, prefix="valid/")
-                if log_fn:
-                    log_fn(
-                        f"valid step {step}: psnr {v.get('psnr', float('nan')):.2f} dB "
-                        f"mse {v.get('mse', float('nan')):.5f} "
-                        f"ppl {v.get('perplexity', float('nan')):.1f} "
-                        f"usage {v.get('usage', float('nan')):.3f} ({v['num_samples']:.0f} frames)"
-                    )
-                timer.exclude(time.perf_counter() - t0)
-            if ckpt is not None:
-                ckpt.maybe_save(step, state)
-        if ckpt is not None:
-            ckpt.save(step, state)
-            ckpt.close()
-        if writer is not None:
-            writer.close()
-        if isinstance(iterator, Prefetcher):
-            iterator.close()
-        return state
+        usage = interval_usage(c)
+
+        def interval_scalars(metrics, sums):
+            usage.add(sums["counts"])
+            return {
+                "usage": float(usage.fraction_used()[0]),
+                "restarts": float(sums["restarts"]),  # replaces the last step's count
+            }
+
+        def format_log(step, s, elapsed):
+            return (
+                f"step {step} loss {s['loss']:.5f} mse {s['mse']:.5f} "
+                f"psnr {s['psnr']:.2f} dB ppl {s['perplexity']:.1f} "
+                f"usage {s['usage']:.3f} restarts {s['restarts']:.0f} "
+                f"{timing_note(s, elapsed)}"
+            )
+
+        def format_eval(step, v):
+            nan = float("nan")
+            return (
+                f"valid step {step}: psnr {v.get('psnr', nan):.2f} dB "
+                f"mse {v.get('mse', nan):.5f} "
+                f"ppl {v.get('perplexity', nan):.1f} "
+                f"usage {v.get('usage', nan):.3f} ({v['num_samples']:.0f} frames)"
+            )
+
+        return run_training(
+            c,
+            self.init,
+            self.train_step,
+            make_iterator,
+            workdir,
+            num_steps,
+            make_valid_batches,
+            log_fn,
+            prepare=self.device_batch,
+            sum_keys=("counts", "restarts"),
+            interval_scalars=interval_scalars,
+            format_log=format_log,
+            evaluate=self.evaluate,
+            format_eval=format_eval,
+            samples_per_step=c.batch_size,
+        )
 
 
 def restore_state(config: ml_collections.ConfigDict, checkpoint_dir: str, step: int | None = None):

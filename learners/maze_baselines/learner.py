@@ -14,8 +14,9 @@ Losses (pixels on the [0, 1] scale, unclipped predictions):
   ``loss = kl + lambda * (distortion - tolerance)`` with the GECO multiplier
   update of ``learners.maze_baselines.geco``.
 
-``train`` is the resumable loop (Orbax checkpoints of the full ``TrainState``
-incl. the GECO multiplier; step randomness ``fold_in(PRNGKey(seed), step)``),
+``train`` is the shared resumable loop of ``learners.common.training`` (Orbax
+checkpoints of the full ``TrainState`` incl. the GECO multiplier; step
+randomness ``fold_in(PRNGKey(seed), step)``),
 so with batches that depend only on the step a resumed run equals an
 uninterrupted one. Logged ``train/`` scalars: ``loss``, ``mse`` and ``psnr``
 (per-frame MSE of the clipped prediction, PSNR ``10 log10(1 / mse)`` dB averaged
@@ -27,7 +28,6 @@ of one open-loop sample after ``eval.prefix_frames`` observed frames.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from typing import Any
 
@@ -38,9 +38,8 @@ import ml_collections
 import numpy as np
 import optax
 
-from learners.common.checkpointing import Checkpointer, write_json
-from learners.common.loop import Prefetcher, StepTimer
-from learners.common.summary import SummaryWriter
+from learners.common.checkpointing import Checkpointer
+from learners.common.training import run_training
 from learners.maze_baselines import geco
 from learners.maze_baselines.sampling import KINDS, Sampler
 from networks import maze_sequence_models as msm
@@ -252,70 +251,37 @@ class MazeBaselineLearner:
         """Resumable loop to ``num_steps`` (default ``config.num_steps``); restores the
         latest checkpoint of ``workdir/checkpoints`` and asks ``make_iterator(start)``
         for batches from that step on. ``workdir`` None: no checkpoints or logs."""
-        c = self.config
-        num_steps = c.num_steps if num_steps is None else num_steps
-        ckpt = writer = None
-        if workdir:
-            ckpt = Checkpointer(f"{workdir}/checkpoints", c.checkpoint_every, c.keep_checkpoints)
-            writer = SummaryWriter(workdir, tensorboard=c.tensorboard)
-            write_json(f"{workdir}/config.json", c.to_dict())
-        start = ckpt.latest_step() if ckpt is not None else None
-        start = 0 if start is None else int(start)
-        iterator = make_iterator(start)
-        if c.get("prefetch", 0):
-            iterator = Prefetcher(iterator, c.prefetch)
-        timer = StepTimer()
-        batch = timer.timed_next(iterator)
-        state = self.init(batch)
-        if ckpt is not None and start > 0:
-            state = ckpt.restore(state, start)
-            if log_fn:
-                log_fn(f"resumed from step {start}")
-        step = int(state.step)
-        while step < num_steps:
-            if batch is None:
-                batch = timer.timed_next(iterator)
-            state, metrics = self.train_step(state, self.device_batch(batch))
-            batch = None
-            step += 1
-            timer.step_done()
-            if step % c.log_every == 0 or step == num_steps:
-                scalars = {k: float(v) for k, v in jax.device_get(metrics).items()}
-                scalars.update(timer.summary())
-                timer.reset()
-                if writer is not None:
-                    writer.scalars(step, scalars, prefix="train/")
-                if log_fn:
-                    extra = ""
-                    if self.kind == "geco_vae":
-                        extra = f" kl {scalars['kl']:.3f} lambda {scalars['lambda']:.4g}"
-                    log_fn(
-                        f"step {step} loss {scalars['loss']:.5f} mse {scalars['mse']:.5f} "
-                        f"psnr {scalars['psnr']:.2f} dB{extra} "
-                        f"steps/s {scalars['steps_per_sec']:.2f}"
-                    )
-            if make_valid_batches is not None and (step % c.eval_every == 0 or step == num_steps):
-                t0 = time.perf_counter()
-                v = self.evaluate(state, make_valid_batches())
-                if writer is not None:
-                    writer.scalars(step, v, prefix="valid/")
-                if log_fn:
-                    log_fn(
-                        f"valid step {step}: psnr {v.get('psnr', float('nan')):.2f} dB, rollout "
-                        f"psnr {v.get('rollout_psnr', float('nan')):.2f} dB "
-                        f"({v['num_windows']:.0f} windows)"
-                    )
-                timer.exclude(time.perf_counter() - t0)
-            if ckpt is not None:
-                ckpt.maybe_save(step, state)
-        if ckpt is not None:
-            ckpt.save(step, state)
-            ckpt.close()
-        if writer is not None:
-            writer.close()
-        if isinstance(iterator, Prefetcher):
-            iterator.close()
-        return state
+
+        def format_log(step, s, elapsed):
+            extra = ""
+            if self.kind == "geco_vae":
+                extra = f" kl {s['kl']:.3f} lambda {s['lambda']:.4g}"
+            return (
+                f"step {step} loss {s['loss']:.5f} mse {s['mse']:.5f} "
+                f"psnr {s['psnr']:.2f} dB{extra} steps/s {s['steps_per_sec']:.2f}"
+            )
+
+        def format_eval(step, v):
+            nan = float("nan")
+            return (
+                f"valid step {step}: psnr {v.get('psnr', nan):.2f} dB, rollout "
+                f"psnr {v.get('rollout_psnr', nan):.2f} dB ({v['num_windows']:.0f} windows)"
+            )
+
+        return run_training(
+            self.config,
+            self.init,
+            self.train_step,
+            make_iterator,
+            workdir,
+            num_steps,
+            make_valid_batches,
+            log_fn,
+            prepare=self.device_batch,
+            format_log=format_log,
+            evaluate=self.evaluate,
+            format_eval=format_eval,
+        )
 
 
 def restore_state(config: ml_collections.ConfigDict, checkpoint_dir: str, step: int | None = None):

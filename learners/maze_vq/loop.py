@@ -1,6 +1,6 @@
 """The resumable training loop shared by the maze state VQVAE and prior learners.
 
-Same structure as ``learners.state_vqvae.learner.StateVQVAELearner.train``:
+``learners.common.training.run_training`` with the maze learners' hooks:
 restore the latest Orbax checkpoint of ``workdir/checkpoints``, ask
 ``make_iterator(start_step)`` for data from that step on, checkpoint every
 ``checkpoint_every`` steps (and at the end), log ``train/`` scalars every
@@ -19,15 +19,12 @@ restarted in the log interval, summed over codebooks).
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 
 import jax
 import numpy as np
 
-from learners.common.checkpointing import Checkpointer, write_json
-from learners.common.loop import Prefetcher, StepTimer, WindowedUsage
-from learners.common.summary import SummaryWriter
+from learners.common.training import interval_usage, run_training, timing_note
 
 
 def codebook_summary(perplexity: np.ndarray, usage: np.ndarray) -> dict[str, float]:
@@ -51,78 +48,36 @@ def train_loop(
 ):
     """Trains ``learner`` up to ``num_steps`` (default ``config.num_steps``); returns the state."""
     c = learner.config
-    num_steps = c.num_steps if num_steps is None else num_steps
-    ckpt = writer = None
-    if workdir:
-        ckpt = Checkpointer(f"{workdir}/checkpoints", c.checkpoint_every, c.keep_checkpoints)
-        writer = SummaryWriter(workdir, tensorboard=c.tensorboard)
-        write_json(f"{workdir}/config.json", learner.full_config.to_dict())
-    start = ckpt.latest_step() if ckpt is not None else None
-    start = 0 if start is None else int(start)
-    iterator = make_iterator(start)
-    if c.get("prefetch", 0):
-        iterator = Prefetcher(iterator, c.prefetch)
-    timer = StepTimer()
-    batch = timer.timed_next(iterator)
-    state = learner.init(batch)
-    if ckpt is not None and start > 0:
-        state = ckpt.restore(state, start)
-        if log_fn:
-            log_fn(f"resumed from step {start}")
-    usage = WindowedUsage(max(1, c.get("usage_window", 1) // max(1, c.log_every)))
-    acc_counts = acc_restarts = None
-    step = int(state.step)
-    t_log = time.time()
-    while step < num_steps:
-        if batch is None:
-            batch = timer.timed_next(iterator)
-        state, metrics = learner.train_step(state, learner.device_batch(batch))
-        batch = None
-        step += 1
-        timer.step_done()
-        if "counts" in metrics:
-            counts, r = metrics["counts"], metrics["restarts"]
-            acc_counts = counts if acc_counts is None else acc_counts + counts
-            acc_restarts = r if acc_restarts is None else acc_restarts + r
-        if step % c.log_every == 0 or step == num_steps:
-            m = jax.device_get(metrics)
-            scalars = {k: float(v) for k, v in m.items() if np.ndim(v) == 0}
-            if acc_counts is not None:
-                usage.add(jax.device_get(acc_counts))
-                scalars.update(codebook_summary(m["perplexity"], usage.fraction_used()))
-                scalars["restarts"] = float(np.sum(jax.device_get(acc_restarts)))
-                acc_counts = acc_restarts = None
-            timing = timer.summary()
-            scalars.update(timing)
-            scalars["samples_per_sec"] = timing["steps_per_sec"] * c.batch_size
-            timer.reset()
-            if writer is not None:
-                writer.scalars(step, scalars, prefix="train/")
-            if log_fn:
-                log_fn(
-                    f"step {step} {learner.describe(scalars)} "
-                    f"steps/s {timing['steps_per_sec']:.2f} "
-                    f"wait {timing['data_wait_fraction']:.3f} ({time.time() - t_log:.0f}s)"
-                )
-            t_log = time.time()
-        if make_valid_batches is not None and (step % c.eval_every == 0 or step == num_steps):
-            t0 = time.perf_counter()
-            v = learner.evaluate(state, make_valid_batches())
-            if writer is not None:
-                writer.scalars(step, v, prefix="valid/")
-            if log_fn:
-                log_fn(f"valid step {step}: {learner.describe(v)}")
-            timer.exclude(time.perf_counter() - t0)
-        if ckpt is not None:
-            ckpt.maybe_save(step, state)
-    if ckpt is not None:
-        ckpt.save(step, state)
-        ckpt.close()
-    if writer is not None:
-        writer.close()
-    if isinstance(iterator, Prefetcher):
-        iterator.close()
-    return state
+    usage = interval_usage(c)
+
+    def interval_scalars(metrics, sums):
+        if "counts" not in sums:
+            return {}
+        usage.add(sums["counts"])
+        out = codebook_summary(metrics["perplexity"], usage.fraction_used())
+        out["restarts"] = float(np.sum(sums["restarts"]))
+        return out
+
+    return run_training(
+        c,
+        learner.init,
+        learner.train_step,
+        make_iterator,
+        workdir,
+        num_steps,
+        make_valid_batches,
+        log_fn,
+        prepare=learner.device_batch,
+        sum_keys=("counts", "restarts"),
+        interval_scalars=interval_scalars,
+        format_log=lambda step, s, elapsed: (
+            f"step {step} {learner.describe(s)} {timing_note(s, elapsed)}"
+        ),
+        evaluate=learner.evaluate,
+        format_eval=lambda step, v: f"valid step {step}: {learner.describe(v)}",
+        samples_per_step=c.batch_size,
+        config_snapshot=learner.full_config.to_dict(),
+    )
 
 
 def weighted_means(step_fn, state, batches, prepare) -> tuple[dict[str, float], object]:

@@ -6,9 +6,10 @@ Fed by ANY iterator of batch dicts ``{"obs": int32 [B, 72], "action": int32 [B],
 
 ``StateVQVAELearner`` holds the model, the optimiser (Adam with exponential
 learning-rate decay) and jitted pure step functions on ``TrainState``. ``train``
-runs a resumable loop: it restores the latest Orbax checkpoint of ``workdir``,
-asks ``make_iterator(start_step)`` for data from that step on, checkpoints every
-``checkpoint_every`` steps, logs TensorBoard scalars and validates periodically.
+runs the shared resumable loop (``learners.common.training``): it restores the
+latest Orbax checkpoint of ``workdir``, asks ``make_iterator(start_step)`` for
+data from that step on, checkpoints every ``checkpoint_every`` steps, logs
+TensorBoard scalars and validates periodically.
 All randomness of a step is ``fold_in(PRNGKey(seed), step)``, so with an
 iterator whose batches depend only on the step (``data.random_batches``) a run
 interrupted and resumed reproduces an uninterrupted one.
@@ -22,7 +23,6 @@ quantiser's commitment loss, and ``action_accuracy`` / ``agent_perplexity_i`` /
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from typing import Any
 
@@ -33,9 +33,8 @@ import ml_collections
 import numpy as np
 import optax
 
-from learners.common.checkpointing import Checkpointer, write_json
-from learners.common.loop import Prefetcher, StepTimer, WindowedUsage
-from learners.common.summary import SummaryWriter
+from learners.common.checkpointing import Checkpointer
+from learners.common.training import interval_usage, run_training, timing_note
 from networks.state_vqvae import (
     StateVQVAE,
     StateVQVAEConfig,
@@ -318,130 +317,85 @@ class StateVQVAELearner:
           log_fn: where progress lines go.
         """
         c = self.config
-        num_steps = c.num_steps if num_steps is None else num_steps
-        ckpt = writer = None
-        if workdir:
-            ckpt = Checkpointer(f"{workdir}/checkpoints", c.checkpoint_every, c.keep_checkpoints)
-            writer = SummaryWriter(workdir, tensorboard=c.tensorboard)
-            write_json(f"{workdir}/config.json", c.to_dict())
-        start = ckpt.latest_step() if ckpt is not None else None
-        start = 0 if start is None else int(start)
-        iterator = make_iterator(start)
-        prefetch = c.get("prefetch", 0)
-        if prefetch:
-            iterator = Prefetcher(iterator, prefetch)
-        timer = StepTimer()
-        first = timer.timed_next(iterator)
-        state = self.init(first)
-        if ckpt is not None and start > 0:
-            state = ckpt.restore(state, start)
-            if log_fn:
-                log_fn(f"resumed from step {start}")
-        elif c.get("init_from"):
+        usage, agent_usage = interval_usage(c), interval_usage(c)
+        m_env, m_agent = c.vq.num_codebooks, self.model_config.num_agent_codebooks
+
+        def codebook_scalars(metrics, sums, window, prefix):
+            window.add(sums[f"{prefix}counts"])
+            frac = window.fraction_used()
+            out = {}
+            for i in range(len(frac)):
+                out[f"{prefix}perplexity_{i}"] = float(metrics[f"{prefix}perplexity"][i])
+                out[f"{prefix}usage_{i}"] = float(frac[i])
+                out[f"{prefix}restarts_{i}"] = float(sums[f"{prefix}restarts"][i])
+            return out
+
+        def interval_scalars(metrics, sums):
+            out = codebook_scalars(metrics, sums, usage, "")
+            if self.factorised:
+                out.update(codebook_scalars(metrics, sums, agent_usage, "agent_"))
+            return out
+
+        def per_codebook(s, name, n, digits):
+            return [round(s[f"{name}_{i}"], digits) for i in range(n)]
+
+        def format_log(step, s, elapsed):
+            agent_note = ""
+            if self.factorised:
+                agent_note = (
+                    f"act_acc {s['action_accuracy']:.4f} "
+                    f"agent_usage {per_codebook(s, 'agent_usage', m_agent, 2)} "
+                    f"agent_ppl {per_codebook(s, 'agent_perplexity', m_agent, 1)} "
+                )
+            return (
+                f"step {step} loss {s['loss']:.4f} "
+                f"exact {s['exact_match']:.4f} sq_acc {s['square_accuracy']:.5f} "
+                f"usage {per_codebook(s, 'usage', m_env, 2)} "
+                f"ppl {per_codebook(s, 'perplexity', m_env, 1)} "
+                f"{agent_note}{timing_note(s, elapsed)}"
+            )
+
+        def format_eval(step, v):
+            line = (
+                f"valid step {step}: exact {v['exact_match']:.4f} board {v['board_match']:.4f} "
+                f"sq_acc {v['square_accuracy']:.5f} "
+            )
+            line += " ".join(
+                f"usage_{i} {v[f'usage_{i}']:.2f} ppl_{i} {v[f'perplexity_{i}']:.1f}"
+                for i in range(m_env)
+            )
+            if self.factorised:
+                line += f" act_acc {v['action_accuracy']:.4f} " + " ".join(
+                    f"agent_usage_{i} {v[f'agent_usage_{i}']:.2f} "
+                    f"agent_ppl_{i} {v[f'agent_perplexity_{i}']:.1f}"
+                    for i in range(m_agent)
+                )
+            return line
+
+        def warm_start(state):
             state, copied = self.warm_start(state, c.init_from)
             if log_fn:
                 log_fn(f"warm start from {c.init_from}: copied {', '.join(copied)}")
-        usage_len = max(1, c.usage_window // max(1, c.log_every))
-        usage = WindowedUsage(usage_len)
-        agent_usage = WindowedUsage(usage_len)
-        acc_counts = acc_restarts = acc_agent_counts = acc_agent_restarts = None
-        batch = first
-        step = int(state.step)
-        metrics = None
-        t_log = time.time()
-        while step < num_steps:
-            if batch is None:
-                batch = timer.timed_next(iterator)
-            state, metrics = self.train_step(state, _to_device_batch(batch))
-            batch = None
-            step += 1
-            timer.step_done()
-            counts = metrics["counts"]
-            acc_counts = counts if acc_counts is None else acc_counts + counts
-            r = metrics["restarts"]
-            acc_restarts = r if acc_restarts is None else acc_restarts + r
-            if self.factorised:
-                ac, ar = metrics["agent_counts"], metrics["agent_restarts"]
-                acc_agent_counts = ac if acc_agent_counts is None else acc_agent_counts + ac
-                acc_agent_restarts = ar if acc_agent_restarts is None else acc_agent_restarts + ar
-            if step % c.log_every == 0 or step == num_steps:
-                m = jax.device_get(metrics)
-                usage.add(jax.device_get(acc_counts))
-                frac = usage.fraction_used()
-                restarts = jax.device_get(acc_restarts)
-                acc_counts = acc_restarts = None
-                scalars = {k: float(v) for k, v in m.items() if np.ndim(v) == 0}
-                for i in range(len(frac)):
-                    scalars[f"perplexity_{i}"] = float(m["perplexity"][i])
-                    scalars[f"usage_{i}"] = float(frac[i])
-                    scalars[f"restarts_{i}"] = float(restarts[i])
-                agent_note = ""
-                if self.factorised:
-                    agent_usage.add(jax.device_get(acc_agent_counts))
-                    afrac = agent_usage.fraction_used()
-                    arestarts = jax.device_get(acc_agent_restarts)
-                    acc_agent_counts = acc_agent_restarts = None
-                    for i in range(len(afrac)):
-                        scalars[f"agent_perplexity_{i}"] = float(m["agent_perplexity"][i])
-                        scalars[f"agent_usage_{i}"] = float(afrac[i])
-                        scalars[f"agent_restarts_{i}"] = float(arestarts[i])
-                    agent_note = (
-                        f"act_acc {scalars['action_accuracy']:.4f} "
-                        f"agent_usage {[round(float(x), 2) for x in afrac]} "
-                        f"agent_ppl {[round(float(x), 1) for x in m['agent_perplexity']]} "
-                    )
-                timing = timer.summary()
-                scalars.update(timing)
-                scalars["samples_per_sec"] = timing["steps_per_sec"] * c.batch_size
-                timer.reset()
-                if writer is not None:
-                    writer.scalars(step, scalars, prefix="train/")
-                if log_fn:
-                    log_fn(
-                        f"step {step} loss {scalars['loss']:.4f} "
-                        f"exact {scalars['exact_match']:.4f} sq_acc {scalars['square_accuracy']:.5f} "
-                        f"usage {[round(float(x), 2) for x in frac]} "
-                        f"ppl {[round(float(x), 1) for x in m['perplexity']]} "
-                        f"{agent_note}"
-                        f"steps/s {timing['steps_per_sec']:.2f} wait {timing['data_wait_fraction']:.3f} "
-                        f"({time.time() - t_log:.0f}s)"
-                    )
-                t_log = time.time()
-            if make_valid_batches is not None and (step % c.eval_every == 0 or step == num_steps):
-                t0 = time.perf_counter()
-                v = self.evaluate(state, make_valid_batches())
-                if writer is not None:
-                    writer.scalars(step, v, prefix="valid/")
-                if log_fn:
-                    log_fn(
-                        f"valid step {step}: exact {v['exact_match']:.4f} board {v['board_match']:.4f} "
-                        f"sq_acc {v['square_accuracy']:.5f} "
-                        + " ".join(
-                            f"usage_{i} {v[f'usage_{i}']:.2f} ppl_{i} {v[f'perplexity_{i}']:.1f}"
-                            for i in range(c.vq.num_codebooks)
-                        )
-                        + (
-                            f" act_acc {v['action_accuracy']:.4f} "
-                            + " ".join(
-                                f"agent_usage_{i} {v[f'agent_usage_{i}']:.2f} "
-                                f"agent_ppl_{i} {v[f'agent_perplexity_{i}']:.1f}"
-                                for i in range(self.model_config.num_agent_codebooks)
-                            )
-                            if self.factorised
-                            else ""
-                        )
-                    )
-                timer.exclude(time.perf_counter() - t0)  # keep eval out of steps/s
-            if ckpt is not None:
-                ckpt.maybe_save(step, state)
-        if ckpt is not None:
-            ckpt.save(step, state)
-            ckpt.close()
-        if writer is not None:
-            writer.close()
-        if isinstance(iterator, Prefetcher):
-            iterator.close()
-        return state
+            return state
+
+        return run_training(
+            c,
+            self.init,
+            self.train_step,
+            make_iterator,
+            workdir,
+            num_steps,
+            make_valid_batches,
+            log_fn,
+            prepare=_to_device_batch,
+            sum_keys=("counts", "restarts", "agent_counts", "agent_restarts"),
+            interval_scalars=interval_scalars,
+            format_log=format_log,
+            evaluate=self.evaluate,
+            format_eval=format_eval,
+            on_fresh_start=warm_start if c.get("init_from") else None,
+            samples_per_step=c.batch_size,
+        )
 
 
 def restore_state(config: ml_collections.ConfigDict, checkpoint_dir: str, step: int | None = None):
