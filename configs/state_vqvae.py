@@ -66,6 +66,7 @@ def _base() -> ml_collections.ConfigDict:
     c.optim.decay_rate = 0.9
     c.optim.decay_steps = 100_000
     c.optim.staircase = True
+    c.optim.drops = ""  # "STEP:SCALE,...": extra learning-rate drops (see learner)
     c.optim.grad_clip = 0.0  # 0 disables global-norm clipping
 
     c.checkpoint_every = 10_000

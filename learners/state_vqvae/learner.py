@@ -96,13 +96,40 @@ def _usage_from_counts(counts: np.ndarray, prefix: str = "") -> dict[str, float]
 
 
 def learning_rate_schedule(config: ml_collections.ConfigDict) -> optax.Schedule:
+    """``optim.learning_rate`` x ``decay_rate ** (step / decay_steps)`` (staircase or
+    not), times every ``optim.drops`` scale whose step has been reached: ``drops``
+    is a string ``"STEP:SCALE,STEP:SCALE"`` (e.g. ``"15000:0.2,20000:0.2"``; empty =
+    none), so a run can end with a few learning-rate drops and stay reproducible
+    from its config."""
     o = config.optim
-    return optax.exponential_decay(
+    decay = optax.exponential_decay(
         init_value=o.learning_rate,
         transition_steps=o.decay_steps,
         decay_rate=o.decay_rate,
         staircase=o.staircase,
     )
+    drops = parse_drops(o.get("drops", ""))
+    if not drops:
+        return decay
+    steps = jnp.asarray([s for s, _ in drops])
+    scales = jnp.asarray([f for _, f in drops], jnp.float32)
+    return lambda step: decay(step) * jnp.prod(jnp.where(step >= steps, scales, 1.0))
+
+
+def parse_drops(spec: str) -> list[tuple[int, float]]:
+    """``"15000:0.2,20000:0.5"`` -> ``[(15000, 0.2), (20000, 0.5)]``; bad specs raise."""
+    drops = []
+    for part in filter(None, (p.strip() for p in str(spec or "").split(","))):
+        step, sep, scale = part.partition(":")
+        try:
+            if not sep:
+                raise ValueError
+            drops.append((int(step), float(scale)))
+        except ValueError:
+            raise ValueError(f"optim.drops {spec!r}: expected 'STEP:SCALE,...'") from None
+        if drops[-1][0] < 0 or drops[-1][1] <= 0:
+            raise ValueError(f"optim.drops {spec!r}: steps must be >= 0 and scales > 0")
+    return sorted(drops)
 
 
 def _to_device_batch(batch: Mapping[str, np.ndarray]) -> dict[str, jax.Array]:

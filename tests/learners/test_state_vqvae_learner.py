@@ -145,3 +145,20 @@ def test_report_from_pgn(runs, transitions, tmp_path):
     assert report["reply_samples"] == 10
     assert 0.0 <= report["reply_determined"] <= report["decoded_is_legal_reply"] <= 1.0
     assert (out / "per_square_accuracy.png").exists() and (out / "code_usage.png").exists()
+
+
+def test_learning_rate_drops_multiply_at_their_steps():
+    from learners.state_vqvae.learner import learning_rate_schedule, parse_drops
+
+    c = tiny_config()
+    c.optim.learning_rate = 1e-3
+    c.optim.decay_steps = 100_000
+    c.optim.drops = "20:0.5,10:0.2"
+    schedule = learning_rate_schedule(c)
+    for step, expected in [(0, 1e-3), (9, 1e-3), (10, 2e-4), (19, 2e-4), (20, 1e-4), (500, 1e-4)]:
+        assert float(schedule(step)) == pytest.approx(expected, rel=1e-5)
+    c.optim.drops = ""
+    assert float(learning_rate_schedule(c)(50)) == pytest.approx(1e-3)
+    for bad in ("10", "x:0.5", "10:0", "-1:0.5"):
+        with pytest.raises(ValueError, match="optim.drops"):
+            parse_drops(bad)
