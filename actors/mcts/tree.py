@@ -114,7 +114,7 @@ class Tree:
 
 
 def slots_of_actions(root_action, num_actions: int):
-    """Inverse of the root's slot -> action map, by sorting (no scatter: XLA:CPU
+    """Inverse of the root's slot -> action map by sorting and binary search (no scatter: XLA:CPU
     lowers a ``[B, R]`` scatter to a loop of ``B * R`` tiny steps).
 
     Args:
@@ -128,7 +128,7 @@ def slots_of_actions(root_action, num_actions: int):
     order = jnp.argsort(root_action, axis=1).astype(jnp.int32)
     ordered = jnp.take_along_axis(root_action, order, axis=1)
     queries = jnp.arange(num_actions, dtype=root_action.dtype)
-    pos = jax.vmap(lambda row: jnp.searchsorted(row, queries, method="sort"))(ordered)
+    pos = jax.vmap(lambda row: jnp.searchsorted(row, queries, method="scan"))(ordered)
     pos = jnp.minimum(pos, root_action.shape[1] - 1).astype(jnp.int32)
     found = jnp.take_along_axis(ordered, pos, axis=1) == queries[None, :]
     return jnp.take_along_axis(order, pos, axis=1), found

@@ -26,7 +26,8 @@ def test_pretrained_state_vqvae_reconstructs_fixture_games(tmp_path):
             str(tmp_path),
         ]
     )
-    assert report["step"] == 10500
+    committed = max(int(d) for d in os.listdir(os.path.join(PRETRAINED, "checkpoints")))
+    assert report["step"] == committed
     # Engine games are off the training distribution (human master games), yet the
     # code still pins down the opponent's reply most of the time.
     assert report["exact_match"] > 0.8 and report["square_accuracy"] > 0.99

@@ -142,7 +142,7 @@ def test_real_labeller_codes_equal_direct_encoding(single_dataset, tmp_path):  #
         direct = labeller.encode(traj.observations, traj.actions, nxt)
         np.testing.assert_array_equal(traj.codes, direct)
         assert traj.codes.shape == (traj.num_steps, 2) and traj.codes.max() < 64
-        assert traj.codes_source.endswith("@10500")
+        assert traj.codes_source.endswith(f"@{labeller.step}")
     # the same command again refuses to overwrite, naming the directory
     with pytest.raises(FileExistsError, match="out"):
         label_codes.run(
