@@ -28,15 +28,11 @@ from __future__ import annotations
 
 import tensorflow as tf
 
-from beam_jobs import maze_schema
+from beam_jobs import maze_schema, readers
 
 
 def _files(pattern: str | list[str]) -> list[str]:
-    patterns = [pattern] if isinstance(pattern, str) else list(pattern)
-    paths = sorted(p for pat in patterns for p in tf.io.gfile.glob(pat))
-    if not paths:
-        raise FileNotFoundError(f"no maze TFRecord shards match {patterns}")
-    return paths
+    return readers.matching_files(pattern, "maze TFRecord shards")
 
 
 def episode_dataset(

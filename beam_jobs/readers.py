@@ -44,12 +44,17 @@ PACKED_ACTIONS = NUM_ACTIONS // 8  # 584
 DEFAULT_WINDOW = 10
 
 
-def _files(pattern: str | list[str]) -> list[str]:
+def matching_files(pattern: str | list[str], what: str = "TFRecord shards") -> list[str]:
+    """Sorted paths matching one glob or a list of globs (any tf.io.gfile filesystem);
+    ``FileNotFoundError`` naming the patterns when nothing matches."""
     patterns = [pattern] if isinstance(pattern, str) else list(pattern)
     paths = sorted(p for pat in patterns for p in tf.io.gfile.glob(pat))
     if not paths:
-        raise FileNotFoundError(f"no TFRecord shards match {patterns}")
+        raise FileNotFoundError(f"no {what} match {patterns}")
     return paths
+
+
+_files = matching_files
 
 
 def trajectory_dataset(
