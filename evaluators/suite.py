@@ -33,6 +33,7 @@ import chess
 from tqdm import tqdm
 
 from actors.agents import make_agent
+from configs.loading import load_config
 from evaluators import statistics
 from evaluators.match import play_game
 
@@ -472,21 +473,6 @@ def main(argv: list[str] | None = None) -> int:
             )
     print(f"results: {os.path.abspath(os.path.join(args.out, 'results.json'))}")
     return 0
-
-
-def load_config(spec: str):
-    """Loads ``FILE.py[:ARG]`` by calling its ``get_config(ARG)``."""
-    import importlib.util
-
-    path, _, arg = spec.partition(":")
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"config file {path!r} not found")
-    if not path.endswith(".py"):
-        raise ValueError(f"config file {path!r} must be a Python file with get_config()")
-    module_spec = importlib.util.spec_from_file_location("suite_config", path)
-    module = importlib.util.module_from_spec(module_spec)
-    module_spec.loader.exec_module(module)
-    return module.get_config(arg) if arg else module.get_config()
 
 
 if __name__ == "__main__":

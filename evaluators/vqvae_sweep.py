@@ -29,6 +29,8 @@ import os
 
 import ml_collections
 
+from configs.loading import apply_overrides, load_config
+
 ROW_METRICS = (
     "exact_match",
     "board_match",
@@ -36,40 +38,6 @@ ROW_METRICS = (
     "reply_determined",
     "decoded_is_legal_reply",
 )
-
-
-def load_config(spec: str) -> ml_collections.ConfigDict:
-    """``path/to/configs.py:variant`` -> ConfigDict (the ml_collections convention)."""
-    path, _, variant = spec.partition(":")
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"--config {spec!r}: no config file {path!r}")
-    import importlib.util
-
-    module_spec = importlib.util.spec_from_file_location("_sweep_config", path)
-    module = importlib.util.module_from_spec(module_spec)
-    module_spec.loader.exec_module(module)
-    return module.get_config(variant) if variant else module.get_config()
-
-
-def apply_overrides(config: ml_collections.ConfigDict, overrides: list[str]) -> None:
-    """``key.sub=value`` strings (values parsed as JSON, else kept as strings)."""
-    for item in overrides:
-        key, sep, raw = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--set {item!r}: expected key=value")
-        try:
-            value = json.loads(raw)
-        except json.JSONDecodeError:
-            value = raw
-        node = config
-        *parents, leaf = key.split(".")
-        for name in parents:
-            if name not in node:
-                raise ValueError(f"--set {item!r}: config has no field {name!r}")
-            node = node[name]
-        if leaf not in node:
-            raise ValueError(f"--set {item!r}: config has no field {key!r}")
-        node[leaf] = value
 
 
 def check_codes(codes: list[int]) -> list[int]:

@@ -495,7 +495,7 @@ def _check_inputs(args, config) -> tuple[str, int]:
 
 
 def run(args) -> dict:
-    from evaluators.suite import load_config
+    from configs.loading import load_config
 
     began = time.time()
     config_spec = args.config

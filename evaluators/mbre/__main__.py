@@ -23,9 +23,9 @@ import sys
 
 import numpy as np
 
+from configs.loading import apply_overrides, load_config
 from evaluators import mbre
 from evaluators.mbre import plots, samplers
-from evaluators.vqvae_sweep import apply_overrides, load_config
 
 NORMALISATION = (
     "per-frame error = sum over pixels and channels of (s - G)^2 on [0, 1] pixels / (H*W*C); "

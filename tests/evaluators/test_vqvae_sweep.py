@@ -5,6 +5,7 @@ import os
 
 import pytest
 
+from configs.loading import apply_overrides
 from evaluators import vqvae_report, vqvae_sweep
 from learners.state_vqvae import data as data_lib
 from learners.state_vqvae.learner import restore_state
@@ -91,10 +92,10 @@ def test_bad_code_lists_are_refused(codes):
 
 def test_overrides_name_unknown_fields():
     config = tiny_config()
-    vqvae_sweep.apply_overrides(config, ["batch_size=8", "vq.code_dim=4"])
+    apply_overrides(config, ["batch_size=8", "vq.code_dim=4"])
     assert config.batch_size == 8 and config.vq.code_dim == 4
     with pytest.raises(ValueError, match="no_such_field"):
-        vqvae_sweep.apply_overrides(config, ["vq.no_such_field=3"])
+        apply_overrides(config, ["vq.no_such_field=3"])
 
 
 def test_cli_names_a_missing_config_file(tmp_path, capsys):
