@@ -31,10 +31,6 @@ import tensorflow as tf
 from beam_jobs import maze_schema, readers
 
 
-def _files(pattern: str | list[str]) -> list[str]:
-    return readers.matching_files(pattern, "maze TFRecord shards")
-
-
 def episode_dataset(
     pattern: str | list[str],
     shuffle_files: bool = False,
@@ -43,7 +39,7 @@ def episode_dataset(
 ) -> tf.data.Dataset:
     """Decoded episodes from all shards matching ``pattern`` (keys and shapes as
     ``maze_schema.tf_parse``: frames uint8 [T+1, H, W, C], actions int32 [T], ...)."""
-    paths = _files(pattern)
+    paths = readers.matching_files(pattern, "maze TFRecord shards")
     files = tf.data.Dataset.from_tensor_slices(paths)
     if shuffle_files:
         files = files.shuffle(len(paths), seed=seed, reshuffle_each_iteration=True)

@@ -54,9 +54,6 @@ def matching_files(pattern: str | list[str], what: str = "TFRecord shards") -> l
     return paths
 
 
-_files = matching_files
-
-
 def trajectory_dataset(
     pattern: str | list[str],
     shuffle_files: bool = False,
@@ -69,7 +66,7 @@ def trajectory_dataset(
     ``shard=(index, count)`` keeps every count-th record (by file when there are
     at least ``count`` files, else by record), for parallel feeders.
     """
-    paths = _files(pattern)
+    paths = matching_files(pattern)
     files = tf.data.Dataset.from_tensor_slices(paths)
     by_file = shard is not None and len(paths) >= shard[1]
     if by_file:
