@@ -113,7 +113,7 @@ def run_sweep(
     """
     from evaluators import vqvae_report
     from learners.state_vqvae import data as data_lib
-    from learners.state_vqvae.learner import StateVQVAELearner, restore_state
+    from learners.state_vqvae.learner import StateVQVAELearner
 
     rows = []
     for k in check_codes(list(codes)):
@@ -122,12 +122,12 @@ def run_sweep(
         c.num_steps = steps
         run_dir = os.path.join(workdir, f"codes_{k}")
         log_fn(f"[sweep] K={k}: training to step {steps} in {run_dir}")
-        StateVQVAELearner(c).train(
+        learner = StateVQVAELearner(c)
+        state = learner.train(  # a finished run is restored, not retrained
             lambda start, c=c: data_lib.random_batches(train, c.batch_size, c.seed, start),
             run_dir,
             log_fn=log_fn,
         )
-        learner, state = restore_state(c, os.path.join(run_dir, "checkpoints"))
         report = vqvae_report.compute_report(learner, state, valid, 1024, reply_samples)
         report.update(step=int(state.step), num_codes=k, checkpoint=os.path.abspath(run_dir))
         report_dir = os.path.join(out, f"codes_{k}")
