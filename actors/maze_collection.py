@@ -15,6 +15,10 @@ logits and returns the n-step batch the learner needs:
 
 Every finished episode goes to the sink (``envs.maze.episode_files`` format) with
 ``learner_step`` = the update count of the parameters that chose its first action.
+Sinks: ``DirectorySink`` (npz files directly) or
+``actors.maze_reverb_sink.ReverbEpisodeSink`` (one Reverb item per episode, drained
+to the same files by ``pipeline.replay.maze_episodes``); ``sink_from_config``
+picks one from the config's ``sink`` field.
 
 Resume: episode numbering continues from the sink's files per seed. With
 ``fast_forward`` an env is reset once per episode already on disk before it
@@ -191,18 +195,50 @@ class MazeCollector:
     def close(self) -> None:
         for env in self._envs:
             env.close()
+        if hasattr(self._sink, "close"):
+            self._sink.close()  # a Reverb sink waits for its pending episodes
 
 
-def collector_from_config(config, episodes_dir: str, apply_fn) -> MazeCollector:
-    """A ``MazeCollector`` writing to ``episodes_dir`` from a ``configs/maze_a2c.py``
-    config (``env``, ``num_envs``, ``env_base_seed``, ``unroll_length``,
-    ``fast_forward_on_resume``) and the network's ``apply_fn(params, pixels)``."""
+def sink_from_config(config, episodes_dir: str, index_dir: str | None = None) -> EpisodeSink:
+    """The sink named by ``config.sink`` (absent: ``"directory"``).
+
+    ``"directory"``: ``DirectorySink(episodes_dir)``. ``"reverb"``: a
+    ``ReverbEpisodeSink`` into ``config.reverb_table`` at ``config.reverb_address``
+    that waits up to ``config.reverb_timeout_s`` (0: as long as it takes) while
+    the table is full; ``episodes_dir`` is the drain's output directory (read for
+    ``next_index`` when visible here) and ``index_dir`` its index ledger.
+    """
+    kind = config.get("sink", "directory")
+    if kind == "directory":
+        return DirectorySink(episodes_dir)
+    if kind == "reverb":
+        from actors.maze_reverb_sink import ReverbEpisodeSink
+
+        timeout_s = float(config.get("reverb_timeout_s", 0.0))
+        return ReverbEpisodeSink(
+            config.reverb_address,
+            config.reverb_table,
+            episodes_dir=episodes_dir,
+            index_dir=index_dir,
+            timeout_s=timeout_s if timeout_s > 0 else None,
+        )
+    raise ValueError(f"unknown episode sink {kind!r}; expected 'directory' or 'reverb'")
+
+
+def collector_from_config(
+    config, episodes_dir: str, apply_fn, index_dir: str | None = None
+) -> MazeCollector:
+    """A ``MazeCollector`` from a ``configs/maze_a2c.py`` config (``env``,
+    ``num_envs``, ``env_base_seed``, ``unroll_length``, ``fast_forward_on_resume``,
+    sink fields as ``sink_from_config``) and the network's ``apply_fn(params, pixels)``;
+    episodes end up in ``episodes_dir`` (directly or through the Reverb drain)."""
+    sink = sink_from_config(config, episodes_dir, index_dir)
     return MazeCollector(
         env_config=MazeConfig.from_dict(config.env.to_dict()),
         num_envs=config.num_envs,
         base_seed=config.env_base_seed,
         unroll_length=config.unroll_length,
         policy_fn=make_policy_fn(apply_fn),
-        sink=DirectorySink(episodes_dir),
+        sink=sink,
         fast_forward=config.fast_forward_on_resume,
     )

@@ -27,6 +27,13 @@ def _base() -> ml_collections.ConfigDict:
     c.unroll_length = 32  # n of the n-step returns
     c.total_env_steps = 384_000
     c.fast_forward_on_resume = True  # see actors.maze_collection
+    # Where episodes go: "directory" (npz files in --episodes_dir) or "reverb" (one
+    # item per episode into reverb_table at reverb_address; the drain
+    # `python -m pipeline.replay.maze_episodes --out_dir D` writes the same files).
+    c.sink = "directory"
+    c.reverb_address = "localhost:8000"
+    c.reverb_table = "maze_episodes"
+    c.reverb_timeout_s = 0.0  # while the table is full; 0 waits as long as it takes
 
     c.discount = 0.99
     c.value_coef = 0.5

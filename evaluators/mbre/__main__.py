@@ -11,7 +11,9 @@ Writes ``DIR/mbre.json``::
 
 and ``DIR/mbre.png`` (cumulative and target-frame panels), ``DIR/rollouts.png``
 (ground truth of the first episode over each model's rollouts from its prefix).
-Bad inputs exit with a message naming the input.
+Bad inputs exit with a message naming the input. Besides the reference samplers,
+the specs ``maze_vq,run=DIR,frame_vqvae=DIR,...`` and ``maze_baseline,run=DIR,...``
+load trained models (``evaluators.mbre.model_samplers``).
 """
 
 from __future__ import annotations
@@ -25,7 +27,11 @@ import numpy as np
 
 from configs.loading import apply_overrides, load_config
 from evaluators import mbre
-from evaluators.mbre import plots, samplers
+from evaluators.mbre import (
+    model_samplers,  # noqa: F401  (registers maze_vq, maze_baseline)
+    plots,
+    samplers,
+)
 
 NORMALISATION = (
     "per-frame error = sum over pixels and channels of (s - G)^2 on [0, 1] pixels / (H*W*C); "

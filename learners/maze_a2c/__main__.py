@@ -5,9 +5,21 @@
 
 Rerunning the same command resumes from the latest checkpoint in ``W`` and
 continues each env seed's episode numbering from the files in ``D``.
+
+Through Reverb (parallel actors: one such process per disjoint ``env_base_seed``
+range, all into one table; one drain writes ``D``):
+
+    python -m pipeline.replay.maze_episodes --out_dir D --port 8000
+    python -m learners.maze_a2c --config configs/maze_a2c.py:cpu_small \
+        --config.sink=reverb --config.reverb_address=localhost:8000 --workdir W --episodes_dir D
+
+With the Reverb sink the episode numbering also follows the index ledger
+``W/episode_index`` (covers episodes still queued; see ``actors.maze_reverb_sink``).
 """
 
 from __future__ import annotations
+
+import os
 
 from absl import app, flags
 from ml_collections import config_flags
@@ -30,7 +42,12 @@ def main(argv):
     config = _CONFIG.value
     train(
         config,
-        lambda apply_fn: collector_from_config(config, _EPISODES_DIR.value, apply_fn),
+        lambda apply_fn: collector_from_config(
+            config,
+            _EPISODES_DIR.value,
+            apply_fn,
+            index_dir=os.path.join(_WORKDIR.value, "episode_index"),
+        ),
         _WORKDIR.value,
         log_fn=_log,
     )

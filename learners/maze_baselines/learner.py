@@ -28,6 +28,8 @@ of one open-loop sample after ``eval.prefix_frames`` observed frames.
 
 from __future__ import annotations
 
+import json
+import os
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from typing import Any
 
@@ -295,3 +297,41 @@ def restore_state(config: ml_collections.ConfigDict, checkpoint_dir: str, step: 
     state = ckpt.restore(target, step)
     ckpt.close()
     return learner, state
+
+
+def load_maze_baseline(run_dir: str, step: int | None = None):
+    """(learner, TrainState) of a ``python -m learners.maze_baselines`` workdir: its saved
+    ``config.json`` and the Orbax checkpoint ``step`` (default latest) of
+    ``run_dir/checkpoints``, as ``train`` writes them. ValueError naming ``run_dir``
+    for a missing directory, config or checkpoint, or a run of another kind."""
+    what = "maze_baselines run"
+    run_dir = str(run_dir)
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.isdir(run_dir):
+        raise ValueError(f"{what} {run_dir!r}: no such directory")
+    if not os.path.isfile(path):
+        raise ValueError(f"{what} {run_dir!r}: no config.json (not a learner workdir)")
+    try:
+        with open(path) as f:
+            raw = json.load(f)
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"{what} {path!r}: unreadable config.json ({e})") from e
+    model = raw.get("model") if isinstance(raw, dict) else None
+    if (
+        not isinstance(model, dict)
+        or model.get("kind") not in KINDS
+        or not {"window_length", "geco", "optim"} <= set(raw)
+    ):
+        raise ValueError(
+            f"{what} {run_dir!r}: config.json is not a maze_baselines config "
+            f"(model.kind in {KINDS}, window_length, geco, optim)"
+        )
+    ckpt = os.path.join(os.path.abspath(run_dir), "checkpoints")
+    steps = sorted(int(d) for d in os.listdir(ckpt) if d.isdigit()) if os.path.isdir(ckpt) else []
+    if not steps:
+        raise ValueError(f"{what} {run_dir!r}: no checkpoint in {ckpt!r}")
+    if step is not None and (
+        isinstance(step, bool) or not isinstance(step, (int, np.integer)) or int(step) not in steps
+    ):
+        raise ValueError(f"{what} {run_dir!r}: no checkpoint step {step!r} (has {steps})")
+    return restore_state(ml_collections.ConfigDict(raw), ckpt, steps[-1] if step is None else step)
