@@ -11,7 +11,8 @@ Fields: ``episodes`` glob of maze episode npz files of the TEST split
 ``max_episodes`` (0: all), ``t0``, ``t_max``, ``k``, ``samplers`` (spec strings,
 ``evaluators.mbre.samplers.make_sampler``), ``seed``; ``sample_chunk`` (samples
 drawn and scored at a time), ``rollout_samples`` / ``rollout_every`` (rollout
-strip: rollouts per stochastic model, column stride), ``log_y`` (MBRE panels).
+strip: rollouts per stochastic model, column stride), ``log_y`` (MBRE panels),
+``tensorboard`` / ``step`` (summaries under ``DIR/tensorboard`` at that step).
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ def get_config(variant: str = "cpu_small") -> ml_collections.ConfigDict:
     c.rollout_samples = 3
     c.rollout_every = 8
     c.log_y = True
+    c.tensorboard = True  # DIR/tensorboard: final MBRE scalars + rollout strip image
+    c.step = 0  # TensorBoard step of those summaries (e.g. the evaluated checkpoint step)
     if variant == "paper":
         pass
     elif variant == "cpu_small":

@@ -10,7 +10,9 @@ Writes ``DIR/mbre.json``::
      sample_seconds, frames_per_second}}}
 
 and ``DIR/mbre.png`` (cumulative and target-frame panels), ``DIR/rollouts.png``
-(ground truth of the first episode over each model's rollouts from its prefix).
+(ground truth of the first episode over each model's rollouts from its prefix),
+and, with ``tensorboard`` set, ``DIR/tensorboard/`` (final MBRE per model and the
+rollout strip as an image, at step ``step``).
 Bad inputs exit with a message naming the input. Besides the reference samplers,
 the specs ``maze_vq,run=DIR,frame_vqvae=DIR,...`` and ``maze_baseline,run=DIR,...``
 load trained models (``evaluators.mbre.model_samplers``).
@@ -21,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 
 import numpy as np
@@ -32,12 +35,44 @@ from evaluators.mbre import (
     plots,
     samplers,
 )
+from learners.common.summary import SummaryWriter
 
 NORMALISATION = (
     "per-frame error = sum over pixels and channels of (s - G)^2 on [0, 1] pixels / (H*W*C); "
     "cumulative[T] = min over k of sum_{t=t0}^{T} error(t); target[T] = min over k of "
     "error(T); min over k per T and per curve; mean and standard error over episodes"
 )
+
+
+def short_name(spec: str) -> str:
+    """A TensorBoard-friendly label of a sampler spec: its name, plus the base name of
+    its ``run=`` directory if any (``maze_baseline,run=W/baselines/lstm`` ->
+    ``maze_baseline-lstm``)."""
+    name, params = samplers.parse_spec(spec)
+    run_dir = params.get("run")
+    label = f"{name}-{os.path.basename(os.path.normpath(str(run_dir)))}" if run_dir else name
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", label)
+
+
+def _write_tensorboard(config, out: str, results: dict, strip: np.ndarray) -> None:
+    """Final MBRE per model (scalars) and the rollout strip (image) under ``out/tensorboard``
+    at step ``config.step`` (e.g. the evaluated checkpoint's step, for dashboards)."""
+    if not config.get("tensorboard", False):
+        return
+    writer = SummaryWriter(os.path.join(out, "tensorboard"), tensorboard=True)
+    try:
+        scalars, used = {}, set()
+        for name, r in results.items():
+            tag = short_name(name)
+            tag = tag if tag not in used else f"{tag}-{len(used)}"
+            used.add(tag)
+            scalars[f"mbre/{tag}/cumulative"] = r["cumulative"]["mean"][-1]
+            scalars[f"mbre/{tag}/target"] = r["target"]["mean"][-1]
+            scalars[f"mbre/{tag}/frames_per_second"] = r["frames_per_second"]
+        writer.scalars(int(config.get("step", 0)), scalars)
+        writer.images(int(config.get("step", 0)), {"mbre/rollouts": strip})
+    finally:
+        writer.close()
 
 
 def run(config, out: str, log_fn=print) -> dict:
@@ -70,6 +105,7 @@ def run(config, out: str, log_fn=print) -> dict:
         labels.extend(f"{model.name} #{j}" for j in range(len(samples)))
     strip, columns = plots.rollout_strip(truth, rows, config.t0, config.rollout_every)
     plots.save_strip(strip, labels, columns, os.path.join(out, "rollouts.png"))
+    _write_tensorboard(config, out, results, strip)
     for name, r in results.items():
         log_fn(
             f"{name}: k={r['k']} cumulative MBRE at T={config.t_max - 1} "

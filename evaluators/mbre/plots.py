@@ -1,8 +1,7 @@
 """MBRE plots: the paper's two panels and a rollout strip (matplotlib Agg, PNG).
 
-TensorBoard: ``learners.common.summary.SummaryWriter`` writes scalars only, so
-the strip is written as PNG; ``rollout_strip`` returns it as a uint8 array for a
-future image summary.
+``rollout_strip`` returns the strip as a uint8 array; ``evaluators.mbre``
+saves it as PNG and as a TensorBoard image (``SummaryWriter.images``).
 """
 
 from __future__ import annotations

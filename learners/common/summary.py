@@ -1,9 +1,10 @@
-"""Scalar logging to TensorBoard and to a JSON-lines file (generic).
+"""Scalar and image logging to TensorBoard and to a JSON-lines file (generic).
 
 ``SummaryWriter.scalars(step, {...})`` writes TensorBoard event files (through
 ``tf.summary``, imported lazily so tests that disable TensorBoard stay light)
 and appends one JSON line per call to ``metrics.jsonl``, which scripts and
-reports can read without TensorFlow.
+reports can read without TensorFlow. ``SummaryWriter.images(step, {...})``
+writes uint8 images (TensorBoard only; a no-op without it).
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import json
 import math
 import os
 from collections.abc import Mapping
+
+import numpy as np
 
 
 class SummaryWriter:
@@ -42,6 +45,27 @@ class SummaryWriter:
                 for k, v in values.items():
                     self._tf.summary.scalar(prefix + k, float(v), step=int(step))
             self._writer.flush()
+
+    def images(self, step: int, images: Mapping[str, np.ndarray], max_outputs: int = 8) -> None:
+        """Writes each image, uint8 [H, W, C] or [N, H, W, C] (C = 1, 3 or 4), as an image
+        summary; ValueError naming the key of a bad array."""
+        batches = {}
+        for k, img in images.items():
+            a = np.asarray(img)
+            if a.ndim == 3:
+                a = a[None]
+            if a.ndim != 4 or a.shape[-1] not in (1, 3, 4) or a.dtype != np.uint8:
+                raise ValueError(
+                    f"image {k!r}: expected uint8 [H, W, C] or [N, H, W, C] with C in 1/3/4, "
+                    f"got {a.dtype} {a.shape}"
+                )
+            batches[k] = a
+        if self._writer is None:
+            return
+        with self._writer.as_default():
+            for k, a in batches.items():
+                self._tf.summary.image(k, a, step=int(step), max_outputs=max_outputs)
+        self._writer.flush()
 
     def close(self) -> None:
         self._jsonl.close()

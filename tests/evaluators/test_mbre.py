@@ -104,6 +104,30 @@ def test_cli_writes_json_and_plots(tmp_path):
     assert models["noisy_truth,sigma=0.2"]["k"] == 4 and models["repeat_last"]["k"] == 1
     for png in ("mbre.png", "rollouts.png"):
         assert (tmp_path / "out" / png).stat().st_size > 0
+    _check_tensorboard(tmp_path / "out" / "tensorboard", models)
+
+
+def _check_tensorboard(logdir, models):
+    """The final MBRE scalars and the rollout strip image are in the event file."""
+    import tensorflow as tf
+
+    tags = {}
+    for path in logdir.glob("events.out.tfevents.*"):
+        for event in tf.compat.v1.train.summary_iterator(str(path)):
+            for v in event.summary.value:
+                tags[v.tag] = v
+    strip = tags["mbre/rollouts"]
+    assert strip.metadata.plugin_data.plugin_name == "images"
+    for name, r in models.items():
+        scalar = tags[f"mbre/{cli.short_name(name)}/cumulative"]
+        value = tf.make_ndarray(scalar.tensor)
+        assert np.isclose(float(value), r["cumulative"]["mean"][-1])
+
+
+def test_short_names_of_specs():
+    assert cli.short_name("repeat_last") == "repeat_last"
+    assert cli.short_name("noisy_truth,sigma=0.2") == "noisy_truth"
+    assert cli.short_name("maze_baseline,run=/w/baselines/lstm/") == "maze_baseline-lstm"
 
 
 @pytest.mark.parametrize(

@@ -179,3 +179,17 @@ def test_iterator_error_propagates_and_closes(tmp_path):
 def test_validation_batches_need_an_evaluate_hook():
     with pytest.raises(ValueError, match="evaluate"):
         run_training(toy_config(), init, train_step, batches, None, 2, lambda: [], log_fn=None)
+
+
+def test_summary_writer_images_check_their_arrays(tmp_path):
+    from learners.common.summary import SummaryWriter
+
+    writer = SummaryWriter(str(tmp_path), tensorboard=False)
+    writer.images(
+        0, {"ok": np.zeros((4, 5, 3), np.uint8), "batch": np.zeros((2, 4, 5, 1), np.uint8)}
+    )
+    with pytest.raises(ValueError, match="'floaty'"):
+        writer.images(0, {"floaty": np.zeros((4, 5, 3), np.float32)})
+    with pytest.raises(ValueError, match="'flat'"):
+        writer.images(0, {"flat": np.zeros((4, 5), np.uint8)})
+    writer.close()
