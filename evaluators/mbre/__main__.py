@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import sys
 
 import numpy as np
@@ -44,16 +43,6 @@ NORMALISATION = (
 )
 
 
-def short_name(spec: str) -> str:
-    """A TensorBoard-friendly label of a sampler spec: its name, plus the base name of
-    its ``run=`` directory if any (``maze_baseline,run=W/baselines/lstm`` ->
-    ``maze_baseline-lstm``)."""
-    name, params = samplers.parse_spec(spec)
-    run_dir = params.get("run")
-    label = f"{name}-{os.path.basename(os.path.normpath(str(run_dir)))}" if run_dir else name
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", label)
-
-
 def _write_tensorboard(config, out: str, results: dict, strip: np.ndarray) -> None:
     """Final MBRE per model (scalars) and the rollout strip (image) under ``out/tensorboard``
     at step ``config.step`` (e.g. the evaluated checkpoint's step, for dashboards)."""
@@ -63,7 +52,7 @@ def _write_tensorboard(config, out: str, results: dict, strip: np.ndarray) -> No
     try:
         scalars, used = {}, set()
         for name, r in results.items():
-            tag = short_name(name)
+            tag = samplers.short_name(name)
             tag = tag if tag not in used else f"{tag}-{len(used)}"
             used.add(tag)
             scalars[f"mbre/{tag}/cumulative"] = r["cumulative"]["mean"][-1]
@@ -102,7 +91,7 @@ def run(config, out: str, log_fn=print) -> dict:
             model, episodes[0], config.t0, config.t_max, config.rollout_samples, config.seed + i
         )
         rows.extend(samples)
-        labels.extend(f"{model.name} #{j}" for j in range(len(samples)))
+        labels.extend(f"{samplers.short_name(model.name)} #{j}" for j in range(len(samples)))
     strip, columns = plots.rollout_strip(truth, rows, config.t0, config.rollout_every)
     plots.save_strip(strip, labels, columns, os.path.join(out, "rollouts.png"))
     _write_tensorboard(config, out, results, strip)

@@ -11,6 +11,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from evaluators.mbre import samplers
+
 
 def _pyplot():
     import matplotlib
@@ -30,7 +32,7 @@ def plot_mbre(results: Mapping[str, Mapping], path: str, log_y: bool = True) -> 
         for name, r in results.items():
             x = np.asarray(r["T"])
             mean, se = np.asarray(r[curve]["mean"]), np.asarray(r[curve]["stderr"])
-            ax.plot(x, mean, label=f"{name} (k={r['k']})")
+            ax.plot(x, mean, label=f"{samplers.short_name(name)} (k={r['k']})")
             ax.fill_between(x, mean - se, mean + se, alpha=0.2)
         if log_y and any(np.any(np.asarray(r[curve]["mean"]) > 0) for r in results.values()):
             ax.set_yscale("log", nonpositive="mask")

@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import inspect
 import json
+import os
+import re
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Protocol, runtime_checkable
 
@@ -120,6 +122,16 @@ class NoisyTruthSampler(_TruthLookup):
         out = np.clip(truth[None] + noise, 0.0, 1.0)
         out[:, : len(prefix_frames)] = truth[: len(prefix_frames)]
         return out
+
+
+def short_name(spec: str) -> str:
+    """A short label of a sampler spec for plots and TensorBoard: its name, plus the base
+    name of its ``run=`` directory if any (``maze_baseline,run=W/baselines/lstm`` ->
+    ``maze_baseline-lstm``); characters other than ``[A-Za-z0-9_.-]`` become ``_``."""
+    name, params = parse_spec(spec)
+    run_dir = params.get("run")
+    label = f"{name}-{os.path.basename(os.path.normpath(str(run_dir)))}" if run_dir else name
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", label)
 
 
 _REGISTRY: dict[str, Callable[..., Sampler]] = {}

@@ -119,15 +119,15 @@ def _check_tensorboard(logdir, models):
     strip = tags["mbre/rollouts"]
     assert strip.metadata.plugin_data.plugin_name == "images"
     for name, r in models.items():
-        scalar = tags[f"mbre/{cli.short_name(name)}/cumulative"]
+        scalar = tags[f"mbre/{samplers.short_name(name)}/cumulative"]
         value = tf.make_ndarray(scalar.tensor)
         assert np.isclose(float(value), r["cumulative"]["mean"][-1])
 
 
 def test_short_names_of_specs():
-    assert cli.short_name("repeat_last") == "repeat_last"
-    assert cli.short_name("noisy_truth,sigma=0.2") == "noisy_truth"
-    assert cli.short_name("maze_baseline,run=/w/baselines/lstm/") == "maze_baseline-lstm"
+    assert samplers.short_name("repeat_last") == "repeat_last"
+    assert samplers.short_name("noisy_truth,sigma=0.2") == "noisy_truth"
+    assert samplers.short_name("maze_baseline,run=/w/baselines/lstm/") == "maze_baseline-lstm"
 
 
 @pytest.mark.parametrize(
