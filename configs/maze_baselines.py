@@ -70,6 +70,7 @@ def _base() -> ml_collections.ConfigDict:
     c.geco.ma_decay = 0.99
     c.geco.lambda_min = 1e-6
     c.geco.lambda_max = 1e6
+    c.geco.normalise = True  # loss / (1 + lambda): bounded scale (learners.maze_baselines.geco)
 
     c.optim = ml_collections.ConfigDict()
     c.optim.learning_rate = 3e-4

@@ -6,7 +6,14 @@ Constraint ``C = distortion - tolerance`` with distortion the per-pixel MSE on
 set from a target PSNR: ``tolerance = 10 ** (-psnr / 10)`` (peak 1), e.g.
 25 dB -> 3.162e-3, 33 dB -> 5.012e-4.
 
-Loss: ``KL + lambda * C`` with ``lambda`` held fixed (no gradient) in the step.
+Loss: ``KL + lambda * C`` with ``lambda`` held fixed (no gradient) in the step;
+with ``normalise`` (default) it is divided by ``1 + lambda``, i.e.
+``(KL + lambda * C) / (1 + lambda)``: the same minimiser and gradient direction
+for a given lambda, but a loss and gradient scale that stay bounded while lambda
+runs to 1e4-1e6 (KL is in nats per frame, C a per-pixel MSE). Unnormalised, a
+global-norm gradient clip (``optim.grad_clip``) clips every step once lambda is
+large, which stalled training (measured: MSE 0.044 after 60 steps against the
+LSTM's 0.022 at the same step).
 After each step (``update``)::
 
     C_ma    <- C                                    (first step)
@@ -40,6 +47,7 @@ class GecoSpec:
       lambda_lr: rate of the multiplicative update (per unit of C_ma, per step).
       ma_decay: decay of the constraint's moving average.
       lambda_min, lambda_max: clip range of the multiplier.
+      normalise: divide the loss by ``1 + lambda`` (see the module docstring).
     """
 
     tolerance: float
@@ -48,6 +56,7 @@ class GecoSpec:
     ma_decay: float = 0.99
     lambda_min: float = 1e-6
     lambda_max: float = 1e6
+    normalise: bool = True
 
     @classmethod
     def from_psnr(cls, target_psnr: float, **kwargs) -> GecoSpec:

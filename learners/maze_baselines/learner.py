@@ -115,8 +115,9 @@ def lstm_loss(model, params, frames, actions, weights):
     }
 
 
-def geco_loss(model, params, frames, actions, weights, key, lam, tolerance):
-    """(loss, metrics) = KL + lam * (distortion - tolerance); ``constraint`` is C."""
+def geco_loss(model, params, frames, actions, weights, key, lam, tolerance, normalise=False):
+    """(loss, metrics) = KL + lam * (distortion - tolerance), divided by 1 + lam when
+    ``normalise``; ``constraint`` is C."""
     u = msm.previous_actions(actions, model.config.num_actions)
     out = msm.geco_observe(model, params, frames, u, key)
     target = frames.astype(jnp.float32) / 255.0
@@ -125,7 +126,10 @@ def geco_loss(model, params, frames, actions, weights, key, lam, tolerance):
         msm.gaussian_kl(out.post_mean, out.post_std, out.prior_mean, out.prior_std), weights
     )
     constraint = distortion - tolerance
-    loss = kl + jax.lax.stop_gradient(lam) * constraint
+    lam = jax.lax.stop_gradient(lam)
+    loss = kl + lam * constraint
+    if normalise:
+        loss = loss / (1.0 + lam)
     mse = frame_mse(frames, out.recon)
     return loss, {
         "loss": loss,
@@ -187,7 +191,8 @@ class MazeBaselineLearner:
         f, a, w = batch["frames"], batch["actions"], batch["mask"]
         if self.kind == "lstm":
             return lstm_loss(self.network, params, f, a, w)
-        return geco_loss(self.network, params, f, a, w, key, lam, self.geco_spec.tolerance)
+        spec = self.geco_spec
+        return geco_loss(self.network, params, f, a, w, key, lam, spec.tolerance, spec.normalise)
 
     def _train_step(self, state: TrainState, batch: dict[str, jax.Array]):
         key = jax.random.fold_in(self._base_key, state.step)

@@ -159,6 +159,30 @@ def test_geco_step_applies_update(trained, batch):
     assert float(new.geco.lam) == pytest.approx(float(expect.lam), rel=1e-6)
 
 
+def test_normalised_geco_loss_is_the_objective_over_one_plus_lambda(trained, batch):
+    learner, state, _ = trained
+    if learner.kind != "geco_vae":
+        pytest.skip("GECO only")
+    from learners.maze_baselines.learner import geco_loss
+
+    b = learner.device_batch(batch)
+    args = (learner.network, state.params, b["frames"], b["actions"], b["mask"])
+    key, lam, tol = jax.random.PRNGKey(1), jnp.float32(1e5), learner.geco_spec.tolerance
+
+    def loss(normalise):
+        return lambda p: geco_loss(args[0], p, *args[2:], key, lam, tol, normalise)[0]
+
+    raw, g_raw = jax.value_and_grad(loss(False))(state.params)
+    norm, g_norm = jax.value_and_grad(loss(True))(state.params)
+    m = geco_loss(*args, key, lam, tol)[1]
+    assert float(raw) == pytest.approx(float(m["kl"]) + 1e5 * float(m["constraint"]), rel=1e-5)
+    assert float(norm) == pytest.approx(float(raw) / (1 + 1e5), rel=1e-5)
+    flat_raw = jnp.concatenate([x.ravel() for x in jax.tree_util.tree_leaves(g_raw)])
+    flat_norm = jnp.concatenate([x.ravel() for x in jax.tree_util.tree_leaves(g_norm)])
+    np.testing.assert_allclose(flat_norm * (1 + 1e5), flat_raw, rtol=1e-3, atol=1e-3)
+    assert float(jnp.linalg.norm(flat_norm)) < float(jnp.linalg.norm(flat_raw)) / 1e4
+
+
 def _train(learner, episodes, workdir, num_steps):
     return learner.train(
         lambda start: data_lib.random_windows(episodes, B, L, seed=3, start_step=start),
