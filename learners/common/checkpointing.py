@@ -58,6 +58,14 @@ class Checkpointer:
         abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, target)
         return self._manager.restore(step, args=ocp.args.StandardRestore(abstract))
 
+    def restore_raw(self, step: int | None = None) -> Any:
+        """Restores ``step`` (default latest) as saved, without a target structure
+        (flax dataclasses come back as nested dicts of numpy arrays)."""
+        step = self.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError(f"no checkpoint in {self.directory}")
+        return self._manager.restore(step, args=ocp.args.StandardRestore())
+
     def restore_or(self, target: Any) -> tuple[Any, bool]:
         """(latest checkpoint or ``target`` itself, whether one was restored)."""
         if self.latest_step() is None:

@@ -202,3 +202,27 @@ def test_frames_from_npz(tmp_path, frames):
     np.savez(tmp_path / "float.npz", frames=frames[:2].astype(np.float32))
     with pytest.raises(ValueError, match="uint8"):
         frames_from_npz(str(tmp_path / "float.npz"))
+
+
+def test_export_zeroes_only_the_optimiser_state(runs, tmp_path):
+    from learners.common import export
+
+    root, straight, _ = runs
+    out = tmp_path / "slim"
+    assert export.export_run(str(root / "a"), str(out)) == 4
+    assert (out / "config.json").read_text() == (root / "a" / "config.json").read_text()
+    _, slim = restore_state(tiny_config(), str(out / "checkpoints"))
+    leaves = jax.tree_util.tree_leaves
+    assert int(slim.step) == 4
+    for a, b in zip(
+        leaves((slim.params, slim.vq_state)),
+        leaves((straight.params, straight.vq_state)),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert all(not np.any(np.asarray(x)) for x in leaves(slim.opt_state))
+    assert any(np.any(np.asarray(x)) for x in leaves(straight.opt_state))
+    with pytest.raises(ValueError, match="slim"):
+        export.export_run(str(root / "a"), str(out))  # never overwrites
+    with pytest.raises(ValueError, match="nowhere"):
+        export.export_run(str(tmp_path / "nowhere"), str(tmp_path / "x"))
