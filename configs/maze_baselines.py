@@ -9,8 +9,11 @@ Variants:
 * ``lstm_cpu_small``, ``geco25_cpu_small``, ``geco33_cpu_small``: 64x64 frames,
   the frame VQVAE ``cpu_small`` torso (64 hiddens, 2 residual blocks of 32,
   two stride-2 stages to a 16x16 grid of 16 channels), 256-unit LSTM, 32-dim
-  latent, windows of 16 steps, batch 8, Adam 1e-3, 5k steps (sized for the
-  shared 2-core CPU; not measured at this size yet).
+  latent, windows of 16 steps, batch 8, Adam 1e-3, 5k steps. Measured on the
+  2-core CPU: the LSTM ~0.28 steps/s sharing it with one other job, LSTM and
+  both GECO VAEs 0.09-0.12 steps/s each when all three train at once (each step
+  runs the torso over 8 x 17 frames), so 5k steps are ~5 h alone per model:
+  a budget for several sessions (resume) or a GPU.
 * ``lstm_paper``, ``geco25_paper``, ``geco33_paper``: the frame VQVAE ``paper``
   torso (128 hiddens), 1024-unit LSTM, 64-dim latent, windows of 32 steps,
   batch 32, Adam 3e-4, 200k steps. The paper does not list these widths; they
