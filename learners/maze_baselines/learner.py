@@ -28,8 +28,6 @@ of one open-loop sample after ``eval.prefix_frames`` observed frames.
 
 from __future__ import annotations
 
-import json
-import os
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from typing import Any
 
@@ -41,6 +39,7 @@ import numpy as np
 import optax
 
 from learners.common.checkpointing import Checkpointer
+from learners.common.runs import checkpoint_step, read_run_config
 from learners.common.training import run_training
 from learners.maze_baselines import geco
 from learners.maze_baselines.sampling import KINDS, Sampler
@@ -311,16 +310,7 @@ def load_maze_baseline(run_dir: str, step: int | None = None):
     for a missing directory, config or checkpoint, or a run of another kind."""
     what = "maze_baselines run"
     run_dir = str(run_dir)
-    path = os.path.join(run_dir, "config.json")
-    if not os.path.isdir(run_dir):
-        raise ValueError(f"{what} {run_dir!r}: no such directory")
-    if not os.path.isfile(path):
-        raise ValueError(f"{what} {run_dir!r}: no config.json (not a learner workdir)")
-    try:
-        with open(path) as f:
-            raw = json.load(f)
-    except (OSError, json.JSONDecodeError) as e:
-        raise ValueError(f"{what} {path!r}: unreadable config.json ({e})") from e
+    raw = read_run_config(run_dir, what)
     model = raw.get("model") if isinstance(raw, dict) else None
     if (
         not isinstance(model, dict)
@@ -331,12 +321,5 @@ def load_maze_baseline(run_dir: str, step: int | None = None):
             f"{what} {run_dir!r}: config.json is not a maze_baselines config "
             f"(model.kind in {KINDS}, window_length, geco, optim)"
         )
-    ckpt = os.path.join(os.path.abspath(run_dir), "checkpoints")
-    steps = sorted(int(d) for d in os.listdir(ckpt) if d.isdigit()) if os.path.isdir(ckpt) else []
-    if not steps:
-        raise ValueError(f"{what} {run_dir!r}: no checkpoint in {ckpt!r}")
-    if step is not None and (
-        isinstance(step, bool) or not isinstance(step, (int, np.integer)) or int(step) not in steps
-    ):
-        raise ValueError(f"{what} {run_dir!r}: no checkpoint step {step!r} (has {steps})")
-    return restore_state(ml_collections.ConfigDict(raw), ckpt, steps[-1] if step is None else step)
+    ckpt, step = checkpoint_step(run_dir, step, what)
+    return restore_state(ml_collections.ConfigDict(raw), ckpt, step)

@@ -31,7 +31,6 @@ of a ``python -m learners.maze_vq`` workdir.
 from __future__ import annotations
 
 import functools
-import json
 import os
 from typing import Any, NamedTuple
 
@@ -40,6 +39,7 @@ import jax.numpy as jnp
 import ml_collections
 import numpy as np
 
+from learners.common.runs import checkpoint_step, read_run_config
 from networks.maze_transformer import MazeTransformer, init_cache, interleave
 
 
@@ -336,37 +336,6 @@ class MazeVQModel(NamedTuple):
     prior_dir: str
 
 
-def _run_config(run_dir: str, what: str) -> dict:
-    """The ``config.json`` dict of a learner workdir; ValueError naming ``run_dir``."""
-    path = os.path.join(run_dir, "config.json")
-    if not os.path.isdir(run_dir):
-        raise ValueError(f"{what} {run_dir!r}: no such directory")
-    if not os.path.isfile(path):
-        raise ValueError(f"{what} {run_dir!r}: no config.json (not a learner workdir)")
-    try:
-        with open(path) as f:
-            config = json.load(f)
-    except (OSError, json.JSONDecodeError) as e:
-        raise ValueError(f"{what} {path!r}: unreadable config.json ({e})") from e
-    if not isinstance(config, dict):
-        raise ValueError(f"{what} {path!r}: config.json is not an object")
-    return config
-
-
-def checkpoint_step(run_dir: str, step: int | None, what: str = "run") -> tuple[str, int]:
-    """(Orbax manager dir ``run_dir/checkpoints``, the step to restore: ``step`` or the
-    latest); ValueError naming the directory when there is none / not that step."""
-    ckpt = os.path.join(os.path.abspath(run_dir), "checkpoints")
-    steps = sorted(int(d) for d in os.listdir(ckpt) if d.isdigit()) if os.path.isdir(ckpt) else []
-    if not steps:
-        raise ValueError(f"{what} {run_dir!r}: no checkpoint in {ckpt!r}")
-    if step is None:
-        return ckpt, steps[-1]
-    if isinstance(step, bool) or not isinstance(step, (int, np.integer)) or int(step) not in steps:
-        raise ValueError(f"{what} {run_dir!r}: no checkpoint step {step!r} (has {steps})")
-    return ckpt, int(step)
-
-
 def load_maze_vq(run_dir: str, step: int | None = None, state_step: int | None = None):
     """Restores a ``python -m learners.maze_vq`` workdir: ``run_dir/prior`` (at ``step``,
     default latest) and its state VQVAE (``prior.state_checkpoint`` of the prior's
@@ -386,14 +355,14 @@ def load_maze_vq(run_dir: str, step: int | None = None, state_step: int | None =
             f"maze_vq run {run_dir!r} is a single learner run, not a maze_vq workdir "
             "with state/ and prior/ runs"
         )
-    prior_cfg = _run_config(prior_dir, "maze_vq prior run")
+    prior_cfg = read_run_config(prior_dir, "maze_vq prior run")
     if not {"data", "state", "prior"} <= set(prior_cfg) or "model" not in prior_cfg["prior"]:
         raise ValueError(
             f"maze_vq prior run {prior_dir!r}: config.json is not a maze_vq config "
             f"(keys {sorted(prior_cfg)})"
         )
     state_dir = prior_cfg["prior"].get("state_checkpoint") or os.path.join(run_dir, "state")
-    state_cfg = _run_config(state_dir, "maze_vq state run")
+    state_cfg = read_run_config(state_dir, "maze_vq state run")
     if not {"data", "state"} <= set(state_cfg) or "model" not in state_cfg["state"]:
         raise ValueError(
             f"maze_vq state run {state_dir!r}: config.json is not a maze_vq config "
