@@ -36,12 +36,21 @@ def apply_overrides(config, overrides: list[str]) -> None:
             value = json.loads(raw)
         except json.JSONDecodeError:
             value = raw
-        node = config
-        *parents, leaf = key.split(".")
-        for name in parents:
-            if name not in node:
-                raise ValueError(f"--set {item!r}: config has no field {name!r}")
-            node = node[name]
-        if leaf not in node:
-            raise ValueError(f"--set {item!r}: config has no field {key!r}")
-        node[leaf] = value
+        try:
+            set_field(config, key, value)
+        except KeyError as e:
+            raise ValueError(f"--set {item!r}: {e.args[0]}") from None
+
+
+def set_field(config, key: str, value) -> None:
+    """Sets the existing (possibly nested, ``a.b.c``) field ``key``; KeyError naming the
+    first unknown part."""
+    node = config
+    *parents, leaf = key.split(".")
+    for name in parents:
+        if name not in node:
+            raise KeyError(f"config has no field {name!r}")
+        node = node[name]
+    if leaf not in node:
+        raise KeyError(f"config has no field {key!r}")
+    node[leaf] = value

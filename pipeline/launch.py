@@ -17,6 +17,7 @@ import json
 import logging
 import sys
 
+from configs.loading import set_field
 from evaluators.suite import load_config
 from pipeline.launchers import LAUNCHERS, launch
 from pipeline.stages import STAGES, build_program
@@ -27,19 +28,6 @@ def _parse_value(text: str):
         return ast.literal_eval(text)
     except (ValueError, SyntaxError):
         return text
-
-
-def _set_field(config, key: str, value) -> None:
-    """Sets an existing (possibly nested) field; unknown names are an error."""
-    node = config
-    *parents, leaf = key.split(".")
-    for i, part in enumerate(parents):
-        if part not in node:
-            raise KeyError(f"unknown config field {'.'.join(parents[: i + 1])!r}")
-        node = node[part]
-    if leaf not in node:
-        raise KeyError(f"unknown config field {key!r}")
-    node[leaf] = value
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -71,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
             key, eq, value = item.partition("=")
             if not eq:
                 raise ValueError(f"--set {item!r} is not KEY=VALUE")
-            _set_field(config, key, _parse_value(value))
+            set_field(config, key, _parse_value(value))
         program = build_program(config, tuple(args.stage or STAGES))
     except (OSError, ValueError, KeyError, AttributeError) as e:
         print(f"error: {args.config}: {e}", file=sys.stderr)
