@@ -32,6 +32,7 @@ from actors.mcts import (
     DecisionRecurrentFnOutput,
     RecurrentFnOutput,
     RootFnOutput,
+    control_flow,
 )
 from learners.common.checkpointing import Checkpointer
 from learners.transition.learner import TransitionLearner
@@ -298,7 +299,7 @@ class StochasticFns:
                 return jax.tree_util.tree_map(pick, fresh, cached)
 
             # action_step only runs when some row of this call is at the root.
-            after, logits, codes, value = jax.lax.cond(jnp.any(at_root), from_root, lambda: cached)
+            after, logits, codes, value = control_flow.run_if(jnp.any(at_root), from_root, cached)
             value = jnp.where(emb["done"], 0.0, value).astype(value.dtype)
             new = dict(
                 emb, state=after, logits=logits, value=value, at_root=jnp.zeros_like(at_root)

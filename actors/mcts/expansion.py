@@ -6,8 +6,8 @@ network value, and the reward / discount of the edge that leads to it.
 
 Each recurrent function is called at most once per simulation, on the whole
 batch, and only when at least one root in the batch needs it
-(``jax.lax.cond``): with ``B = 1`` every simulation costs exactly one network
-call, where mctx always evaluates both functions.
+(:func:`actors.mcts.control_flow.run_if`): with ``B = 1`` every simulation costs
+exactly one network call, where mctx always evaluates both functions.
 """
 
 from __future__ import annotations
@@ -17,6 +17,8 @@ from typing import Any
 import chex
 import jax
 import jax.numpy as jnp
+
+from actors.mcts import control_flow
 
 
 @chex.dataclass(frozen=True)
@@ -123,7 +125,8 @@ def call_if_needed(needed, fn, params, key, action, embedding, num_buckets: int 
         needs it. With ``k > 1`` the needing roots are gathered into the smallest
         sub-batch of size ``ceil(i * B / k)`` that holds them, so the network
         cost follows the number of roots that need the call (each size is
-        compiled once; ``jax.lax.switch`` picks one at run time).
+        compiled once; :func:`actors.mcts.control_flow.switch` picks one at
+        run time).
 
     Returns:
       ``(NewNode, branch)``: the node fields with a leading ``[B]`` axis (rows
@@ -133,13 +136,13 @@ def call_if_needed(needed, fn, params, key, action, embedding, num_buckets: int 
     """
     spec = jax.eval_shape(fn, params, key, action, embedding)
 
-    def _zeros():
+    def _zeros(*_):
         return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), spec)
 
     batch = needed.shape[0]
     sizes = bucket_sizes(batch, num_buckets)
     if len(sizes) == 1:
-        out = jax.lax.cond(jnp.any(needed), lambda: fn(params, key, action, embedding), _zeros)
+        out = control_flow.run_if(jnp.any(needed), fn, _zeros(), (params, key, action, embedding))
         return out, jnp.any(needed).astype(jnp.int32)
     count = jnp.sum(needed.astype(jnp.int32))
     order = jnp.argsort(~needed, stable=True)  # roots that need the call first
@@ -152,7 +155,7 @@ def call_if_needed(needed, fn, params, key, action, embedding, num_buckets: int 
     )
 
     def _sub_batch(size):
-        def run():
+        def run(params, key, action, embedding, order, position):
             idx = order[:size]
             take = lambda x: x[idx]  # noqa: E731
             out = fn(params, key, action[idx], jax.tree_util.tree_map(take, embedding))
@@ -162,7 +165,9 @@ def call_if_needed(needed, fn, params, key, action, embedding, num_buckets: int 
         return run
 
     branch = jnp.where(count == 0, 0, 1 + jnp.searchsorted(jnp.asarray(sizes), count))
-    return jax.lax.switch(branch, [_zeros] + [_sub_batch(m) for m in sizes]), branch
+    operands = (params, key, action, embedding, order, position)
+    out = control_flow.switch(branch, [_zeros] + [_sub_batch(m) for m in sizes], operands)
+    return out, branch
 
 
 def merge(pick_first, a, b):

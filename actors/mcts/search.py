@@ -37,9 +37,11 @@ def traverse(tree: tree_lib.Tree, config: base.SearchConfig, max_depth: int):
     """Descends from every root to an unexpanded slot (or a leaf it must stop at).
 
     Returns:
-      ``(parent [B], slot [B], child [B], depth [])``: the last node whose child
-      was selected, the selected slot (a root slot if ``parent == 0``), the
-      child's index (-1 when it must be expanded) and the last depth reached.
+      ``(parent [B], slot [B], child [B], action [B], depth [], tree)``: the last
+      node whose child was selected, the selected slot (a root slot if
+      ``parent == 0``), the child's index (-1 when it must be expanded), the
+      action (or code) of that slot (-1 for an empty slot), the last depth
+      reached, and the (unchanged) tree, to be used instead of the argument.
     """
     batch = tree.node_visits.shape[0]
     root = jnp.zeros((batch,), jnp.int32)
@@ -48,48 +50,75 @@ def traverse(tree: tree_lib.Tree, config: base.SearchConfig, max_depth: int):
     )
     slot = selection.masked_argmax(scores)
     child = jnp.take_along_axis(tree.root_children_index, slot[:, None], axis=1)[:, 0]
+    action = jnp.take_along_axis(tree.root_action, slot[:, None], axis=1)[:, 0]
 
-    def _continues(child, depth):
+    def _continues(tree, child, depth):
         stop_here = jnp.take_along_axis(tree.is_terminal, jnp.maximum(child, 0)[:, None], axis=1)
         return (child >= 0) & (depth < max_depth) & ~stop_here[:, 0]
 
-    def _select(node, depth):
+    def _select(tree, node, depth):
+        """(slot [B], slot actions [B, W]) of ``node``."""
         ci = _row(tree.children_index, node)
         prior = _row(tree.children_prior, node)
-        invalid = _row(tree.children_action, node) < 0
-        args = (tree, node, ci, prior, invalid, config)
+        slot_action = _row(tree.children_action, node)
+        args = (tree, node, ci, prior, slot_action < 0, config)
         if not config.stochastic:
-            return selection.masked_argmax(selection.decision_scores(*args))
-        return jax.lax.cond(
+            return selection.masked_argmax(selection.decision_scores(*args)), slot_action
+        picked = jax.lax.cond(
             depth % 2 == 1,
             lambda: selection.masked_argmax(selection.chance_scores(*args)),
             lambda: selection.masked_argmax(selection.decision_scores(*args)),
         )
+        return picked, slot_action
 
     def cond_fn(state):
-        return jnp.any(state[-1])
+        return jnp.any(state[5])
 
     def body_fn(state):
-        node, slot, child, depth, active = state
+        node, slot, child, action, depth, active, tree = state
         node = jnp.where(active, child, node)
-        new_slot = _select(node, depth)
+        new_slot, slot_action = _select(tree, node, depth)
         slot = jnp.where(active, new_slot, slot)
         new_child = jnp.take_along_axis(_row(tree.children_index, node), new_slot[:, None], axis=1)
         child = jnp.where(active, new_child[:, 0], child)
+        new_action = jnp.take_along_axis(slot_action, new_slot[:, None], axis=1)[:, 0]
+        action = jnp.where(active, new_action, action)
         depth = depth + 1
-        return node, slot, child, depth, active & _continues(child, depth)
+        return node, slot, child, action, depth, active & _continues(tree, child, depth), tree
 
+    # The tree rides in the loop state, the caller continues from the loop's
+    # copy, and the loop itself reads the selected slot's action: XLA:CPU then
+    # updates the [B, N, W] arrays in place after the loop instead of copying
+    # them every simulation.
     depth = jnp.array(1, jnp.int32)
-    state = (root, slot, child, depth, _continues(child, depth))
-    node, slot, child, depth, _ = jax.lax.while_loop(cond_fn, body_fn, state)
-    return node, slot, child, depth
+    state = (root, slot, child, action, depth, _continues(tree, child, depth), tree)
+    node, slot, child, action, depth, _, tree = jax.lax.while_loop(cond_fn, body_fn, state)
+    return node, slot, child, action, depth, tree
 
 
 def _one_hot(index, size: int):
-    """``[B, size]`` bool, True at ``index[b]``. Per-root writes go through masks
-    like this one: XLA:CPU turns a ``[B]``-row scatter into a loop of tiny ops,
-    which cost more than the whole masked select."""
+    """``[B, size]`` bool, True at ``index[b]``. Per-root writes into ``[B, N]`` arrays
+    go through masks like this one: on XLA:CPU the masked select of ``B N``
+    entries costs no more than a ``B``-element scatter at these sizes."""
     return jnp.arange(size, dtype=index.dtype)[None, :] == index[:, None]
+
+
+def _link_children(children_index, parent, slot, link, child):
+    """``children_index[b, parent[b], slot[b]] = child`` where ``link[b]``; ``[B, N, W]``.
+
+    A flat scatter of at most ``B`` elements: unlike the ``[B]``-row writes above,
+    the masked select here would rewrite all ``B N W`` entries every simulation
+    (measured at B = 64, N = 801, W = 32: ~20 us per scatter against ~450-800 us).
+    """
+    batch, num_nodes, width = children_index.shape
+    flat = (jnp.arange(batch) * num_nodes + parent) * width + slot
+    flat = jnp.where(link, flat, batch * num_nodes * width)  # out of bounds: dropped
+    out = (
+        children_index.reshape(-1)
+        .at[flat]
+        .set(jnp.asarray(child, children_index.dtype), mode="drop", unique_indices=True)
+    )
+    return out.reshape(children_index.shape)
 
 
 def backup(tree: tree_lib.Tree, leaf, leaf_value, value_sign: float) -> tree_lib.Tree:
@@ -141,13 +170,12 @@ def _simulate(sim, carry, *, params, model: dict[str, Any], config, max_depth, n
     tree, key, n_dec, n_ch = carry  # n_dec / n_ch: [1 + num sizes] call histograms
     key, k_dec, k_ch = jax.random.split(key, 3)
     b = jnp.arange(tree.node_visits.shape[0])
-    parent, slot, child, _ = traverse(tree, config, max_depth)
+    parent, slot, child, action, _, tree = traverse(tree, config, max_depth)
     expand = child < 0
     new_index = sim + 1
     at_root = parent == tree_lib.ROOT_INDEX
     rslot = jnp.minimum(slot, tree.root_action.shape[1] - 1)
     islot = jnp.minimum(slot, num_slots - 1)
-    action = jnp.where(at_root, tree.root_action[b, rslot], tree.children_action[b, parent, islot])
     action = jnp.maximum(action, 0)
     parent_is_chance = tree.is_chance[b, parent]
     need_dec = expand & ~parent_is_chance
@@ -214,13 +242,12 @@ def _simulate(sim, carry, *, params, model: dict[str, Any], config, max_depth, n
         )
     link_root = expand & at_root
     link_inner = expand & ~at_root
-    num_root_slots, num_nodes = tree.root_children_index.shape[1], tree.children_index.shape[1]
+    num_root_slots = tree.root_children_index.shape[1]
     updates["root_children_index"] = jnp.where(
         _one_hot(rslot, num_root_slots) & link_root[:, None], new_index, tree.root_children_index
     )
-    inner_edge = _one_hot(parent, num_nodes)[:, :, None] & _one_hot(islot, num_slots)[:, None, :]
-    updates["children_index"] = jnp.where(
-        inner_edge & link_inner[:, None, None], new_index, tree.children_index
+    updates["children_index"] = _link_children(
+        tree.children_index, parent, islot, link_inner, new_index
     )
     tree = tree.replace(**updates)
 

@@ -75,5 +75,15 @@ def chance_scores(tree, node_index, children_index, prior, slot_invalid, config)
 
 
 def masked_argmax(score):
-    """``argmax`` over the last axis as int32 (lowest index wins ties)."""
-    return jnp.argmax(score, axis=-1).astype(jnp.int32)
+    """``argmax`` over the last axis as int32 (lowest index wins ties; all ``-inf``
+    gives 0).
+
+    Written as a max and a min over indices: XLA:CPU runs ``jnp.argmax``'s
+    variadic (value, index) reduction unvectorised, about 5x slower at
+    ``[64, 32]`` and ``[64, 256]``. Scores must not be NaN (a NaN row gives the
+    last slot, where ``jnp.argmax`` would give the NaN's).
+    """
+    width = score.shape[-1]
+    best = jnp.max(score, axis=-1, keepdims=True)
+    index = jnp.min(jnp.where(score == best, jnp.arange(width, dtype=jnp.int32), width), axis=-1)
+    return jnp.minimum(index, width - 1)

@@ -1,0 +1,63 @@
+"""run_if / switch: lax.cond / lax.switch semantics, and only the selected branch runs."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from actors.mcts import control_flow
+
+
+def _counted(calls, name, value):
+    """A branch returning ``value`` that records each evaluation in ``calls[name]``."""
+
+    def fn():
+        jax.debug.callback(lambda: calls.__setitem__(name, calls.get(name, 0) + 1))
+        return value
+
+    return fn
+
+
+@pytest.mark.parametrize("pred", [True, False])
+def test_run_if_matches_cond(pred):
+    x = jnp.arange(6.0).reshape(2, 3)
+    fn = lambda: {"a": x * 2.0, "b": (x.sum(), None)}  # noqa: E731
+    default = {"a": jnp.zeros_like(x), "b": (jnp.float32(-1.0), None)}
+    got = jax.jit(lambda p: control_flow.run_if(p, fn, default))(pred)
+    want = jax.lax.cond(pred, fn, lambda: default)
+    jax.tree_util.tree_map(np.testing.assert_array_equal, got, want)
+
+
+@pytest.mark.parametrize("pred, runs", [(True, 1), (False, 0)])
+def test_run_if_evaluates_fn_at_most_once(pred, runs):
+    calls = {}
+    out = jax.jit(
+        lambda p: control_flow.run_if(p, _counted(calls, "fn", jnp.int32(7)), jnp.int32(0))
+    )(pred)
+    jax.effects_barrier()
+    assert int(out) == (7 if pred else 0)
+    assert calls.get("fn", 0) == runs
+
+
+@pytest.mark.parametrize("index", [-3, 0, 1, 2, 7])
+def test_switch_matches_lax_switch(index):
+    branches = [lambda k=k: jnp.full((3,), k, jnp.float32) * 10.0 for k in range(3)]
+    got = jax.jit(lambda i: control_flow.switch(i, branches))(index)
+    want = jax.lax.switch(index, branches)
+    np.testing.assert_array_equal(got, want)
+
+
+def test_switch_runs_only_the_selected_branch_and_the_fallback():
+    calls = {}
+    branches = [_counted(calls, k, jnp.int32(k)) for k in range(4)]
+    out = jax.jit(lambda i: control_flow.switch(i, branches))(2)
+    jax.effects_barrier()
+    assert int(out) == 2
+    assert calls == {0: 1, 2: 1}
+
+
+def test_run_if_under_vmap_selects_per_row():
+    xs = jnp.arange(4.0)
+    preds = jnp.array([True, False, True, False])
+    got = jax.vmap(lambda p, x: control_flow.run_if(p, lambda: x * 3.0, -x))(preds, xs)
+    np.testing.assert_array_equal(got, [0.0, -1.0, 6.0, -3.0])
