@@ -19,7 +19,8 @@ codes ``z_t[0..M-1]``. Position ``p = t * (1 + M) + s`` has slot ``s`` (0: actio
 
 ``step(tokens_p, p, cache)`` runs ONE position with a key/value cache (fixed
 size ``P_max``), giving the same outputs as the full forward: sampling is O(P)
-steps of O(P) attention instead of O(P^2) full recomputes.
+steps of O(P) attention instead of O(P^2) full recomputes. ``prefill(tokens,
+cache)`` runs a known prefix in one pass and fills the cache for ``step``.
 """
 
 from __future__ import annotations
@@ -129,6 +130,12 @@ class Block(nn.Module):
         n = x.shape[1]
         return self._finish(x, q, k, v, jnp.tril(jnp.ones((n, n), bool)))
 
+    def prefill(self, x: jax.Array):
+        """x [B, L, d] at positions 0..L-1 -> (x, (k, v) [B, L, H, dh]) for the cache."""
+        q, k, v = self._heads(x)
+        n = x.shape[1]
+        return self._finish(x, q, k, v, jnp.tril(jnp.ones((n, n), bool))), (k, v)
+
     def step(self, x: jax.Array, pos: jax.Array, cache: tuple[jax.Array, jax.Array]):
         """x [B, 1, d] at position ``pos``; cache (k, v) [B, P_max, H, dh] -> (x, cache)."""
         q, k, v = self._heads(x)
@@ -178,6 +185,19 @@ class MazeTransformer(nn.Module):
         for block in self.blocks:
             x = block(x)
         return self._outputs(x)
+
+    def prefill(self, tokens: jax.Array, cache: tuple) -> tuple[PriorOutput, tuple]:
+        """Positions ``0..L-1`` in one causal pass: tokens int [B, L] -> (outputs
+        ``[B, L, ...]`` as the full forward's, ``cache`` with its first L positions
+        filled), so that :meth:`step` can continue at position L."""
+        x = self._embed(tokens, jnp.arange(tokens.shape[1]))
+        new = []
+        for block, (kc, vc) in zip(self.blocks, cache, strict=True):
+            x, (k, v) = block.prefill(x)
+            kc = jax.lax.dynamic_update_slice_in_dim(kc, k.astype(kc.dtype), 0, axis=1)
+            vc = jax.lax.dynamic_update_slice_in_dim(vc, v.astype(vc.dtype), 0, axis=1)
+            new.append((kc, vc))
+        return self._outputs(x), tuple(new)
 
     def step(self, token: jax.Array, pos: jax.Array, cache: tuple) -> tuple[PriorOutput, tuple]:
         """One position: token int [B] at scalar ``pos`` with ``cache`` (``init_cache``).

@@ -195,7 +195,8 @@ def test_short_rollouts_are_the_single_window_sampler(vq_model):
     out = sampling.sample_latents(net, params, prefix, actions, jax.random.PRNGKey(4), 3)
     latents, values = ref(net, params, prefix, actions, jax.random.PRNGKey(4), 3, 1.0)
     np.testing.assert_array_equal(out["latents"], latents)
-    np.testing.assert_array_equal(out["values"], values)
+    # The sampler runs the known prefix as one prefill pass: same values up to rounding.
+    np.testing.assert_allclose(out["values"], values, rtol=1e-5, atol=1e-5)
 
 
 @pytest.mark.parametrize("t0", [2, T0])  # a prefix shorter / longer than the window

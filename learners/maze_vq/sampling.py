@@ -50,27 +50,46 @@ def _check_int(x, ndim: int, name: str) -> tuple[int, ...]:
     return shape
 
 
-def _fill(network, params, tokens, known, keys, temperature: float):
+def _draw(logits, key, temperature: float):
+    if temperature > 0:
+        return jax.random.categorical(key, logits / temperature, axis=-1)
+    return jnp.argmax(logits, -1)
+
+
+def _fill(network, params, tokens, known, keys, temperature: float, num_prefix: int = 0):
     """Runs the cached prior over every position of tokens int32 [N, P]; position
     ``p + 1`` becomes a draw from the outputs at ``p`` unless ``known[p + 1]``.
+    The first ``num_prefix`` positions (static; all known) run in one causal pass
+    (``MazeTransformer.prefill``) instead of position by position: same outputs.
     Returns (tokens, values, rewards) [N, P]."""
     n, length = tokens.shape
+    num_prefix = min(int(num_prefix), length)
+
+    def write(tokens, p, drawn):
+        """Position ``p + 1`` becomes ``drawn`` unless it is known or past the end."""
+        nxt = jnp.minimum(p + 1, length - 1)
+        ok = (p + 1 < length) & ~known[nxt]
+        return tokens.at[:, nxt].set(jnp.where(ok, drawn.astype(jnp.int32), tokens[:, nxt]))
 
     def body(p, carry):
         tokens, cache, values, rewards = carry
         out, cache = network.apply({"params": params}, tokens[:, p], p, cache, method="step")
-        if temperature > 0:
-            drawn = jax.random.categorical(keys[p], out.logits / temperature, axis=-1)
-        else:
-            drawn = jnp.argmax(out.logits, -1)
-        nxt = jnp.minimum(p + 1, length - 1)
-        write = (p + 1 < length) & ~known[nxt]
-        tokens = tokens.at[:, nxt].set(jnp.where(write, drawn.astype(jnp.int32), tokens[:, nxt]))
+        tokens = write(tokens, p, _draw(out.logits, keys[p], temperature))
         return tokens, cache, values.at[:, p].set(out.value), rewards.at[:, p].set(out.reward)
 
     zeros = jnp.zeros((n, length), jnp.float32)
-    carry = (tokens, init_cache(network.config, n, length), zeros, zeros)
-    tokens, _, values, rewards = jax.lax.fori_loop(0, length, body, carry)
+    cache = init_cache(network.config, n, length)
+    values, rewards = zeros, zeros
+    if num_prefix:
+        out, cache = network.apply(
+            {"params": params}, tokens[:, :num_prefix], cache, method="prefill"
+        )
+        last = num_prefix - 1
+        tokens = write(tokens, last, _draw(out.logits[:, last], keys[last], temperature))
+        values = values.at[:, :num_prefix].set(out.value)
+        rewards = rewards.at[:, :num_prefix].set(out.reward)
+    carry = (tokens, cache, values, rewards)
+    tokens, _, values, rewards = jax.lax.fori_loop(num_prefix, length, body, carry)
     return tokens, values, rewards
 
 
@@ -87,7 +106,7 @@ def _sample(network, params, prefix, actions, key, num_samples: int, temperature
     positions = jnp.arange(length)
     known = (positions < t0 * s) | (positions % s == 0)
     keys = jax.random.split(key, length)
-    tokens, values, rewards = _fill(network, params, tokens, known, keys, temperature)
+    tokens, values, rewards = _fill(network, params, tokens, known, keys, temperature, t0 * s)
     shape = (b, num_samples, t, s)
     return (
         tokens.reshape(shape)[..., 1:],
@@ -96,17 +115,19 @@ def _sample(network, params, prefix, actions, key, num_samples: int, temperature
     )
 
 
-@functools.partial(jax.jit, static_argnames=("network", "temperature"))
-def _sample_window(network, params, latents, actions, num_known, key, temperature: float):
+@functools.partial(jax.jit, static_argnames=("network", "num_known", "temperature"))
+def _sample_window(network, params, latents, actions, num_known: int, key, temperature: float):
     """One window of W steps: latents int32 [N, W, M] (the first ``num_known`` steps
-    given, a traced scalar), actions int32 [N, W] -> (latents, values, rewards)."""
+    given; static, so the known steps run as one prefill: at most two values, the
+    first window's and the context), actions int32 [N, W] -> (latents, values,
+    rewards)."""
     n, w, m = latents.shape
     s = network.config.step_len
     positions = jnp.arange(w * s)
     known = (positions < num_known * s) | (positions % s == 0)
     keys = jax.random.split(key, w * s)
     tokens, values, rewards = _fill(
-        network, params, interleave(actions, latents), known, keys, temperature
+        network, params, interleave(actions, latents), known, keys, temperature, num_known * s
     )
     shape = (n, w, s)
     return (
@@ -158,7 +179,7 @@ def _sample_sliding(network, params, prefix, actions, key, num_samples, temperat
             params,
             win_latents,
             win_actions,
-            jnp.int32(known),
+            int(known),
             jax.random.fold_in(key, chunk),
             temperature=temperature,
         )

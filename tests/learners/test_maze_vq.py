@@ -231,6 +231,33 @@ def test_prior_is_causal_and_cache_matches(prior_learner, prior_rows, prior0):
         np.testing.assert_allclose(out.value, full.value[:, p], atol=1e-4)
 
 
+def test_prior_prefill_matches_step_by_step(prior_learner, prior_rows, prior0):
+    batch = {k: v[:2] for k, v in prior_rows.items()}
+    net, params = prior_learner.network, {"params": prior0.params}
+    tokens = interleave(jnp.asarray(batch["actions"]), jnp.asarray(batch["latents"]))
+    full = jax.jit(net.apply)(params, tokens)
+    length, cut = tokens.shape[1], 2 * (1 + M)  # two known steps
+    pre, cache = net.apply(
+        params, tokens[:, :cut], init_cache(net.config, 2, length), method="prefill"
+    )
+    np.testing.assert_allclose(pre.logits, full.logits[:, :cut], atol=1e-4)
+    out, _ = net.apply(params, tokens[:, cut], cut, cache, method="step")
+    np.testing.assert_allclose(out.logits, full.logits[:, cut], atol=1e-4)
+    # Sampling with a prefilled prefix draws what position-by-position sampling draws.
+    positions = jnp.arange(length)
+    known = (positions < cut) | (positions % (1 + M) == 0)
+    keys = jax.random.split(jax.random.PRNGKey(3), length)
+    fill = jax.jit(
+        lambda n: sampling._fill(net, prior0.params, tokens, known, keys, 2.0, n),
+        static_argnums=0,
+    )
+    by_step, prefilled = fill(0), fill(cut)
+    np.testing.assert_array_equal(prefilled[0], by_step[0])
+    assert not np.array_equal(np.asarray(by_step[0][:, cut:]), np.asarray(tokens[:, cut:]))
+    for a, b in zip(prefilled[1:], by_step[1:], strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-4)
+
+
 def test_prior_training_lowers_each_loss(prior_learner, prior_rows, prior0):
     batch = prior_learner.device_batch({k: v[:8] for k, v in prior_rows.items()})
     state = prior0
