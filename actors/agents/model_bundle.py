@@ -299,7 +299,9 @@ class StochasticFns:
                 return jax.tree_util.tree_map(pick, fresh, cached)
 
             # action_step only runs when some row of this call is at the root.
-            after, logits, codes, value = control_flow.run_if(jnp.any(at_root), from_root, cached)
+            after, logits, codes, value = control_flow.cond_by_rows(
+                at_root.shape[0], jnp.any(at_root), from_root, cached
+            )
             value = jnp.where(emb["done"], 0.0, value).astype(value.dtype)
             new = dict(
                 emb, state=after, logits=logits, value=value, at_root=jnp.zeros_like(at_root)

@@ -33,6 +33,20 @@ def run_if(pred, fn: Callable[..., Any], default, operands: tuple = ()):
     return out
 
 
+# At most this many rows, :func:`cond_by_rows` uses ``jax.lax.cond``: a network on
+# so few rows gains little from the thread pool, and the 0/1-trip loop costs more
+# (``bench/bench_mcts_ab.py``, B = 1: run_if 11-13% slower per search).
+SMALL_BATCH = 2
+
+
+def cond_by_rows(rows: int, pred, fn: Callable[..., Any], default, operands: tuple = ()):
+    """:func:`run_if` for calls on more than ``SMALL_BATCH`` rows, ``jax.lax.cond``
+    otherwise; same result."""
+    if rows <= SMALL_BATCH:
+        return jax.lax.cond(pred, fn, lambda *_: default, *operands)
+    return run_if(pred, fn, default, operands)
+
+
 def _run_if_threaded(pred, fn, default, operands: tuple):
     """:func:`run_if` that also returns the operands as they leave the loop."""
     pred = jnp.asarray(pred, bool)

@@ -107,13 +107,6 @@ def decision_edge_to_decision(recurrent_fn, params, key, action, embedding, num_
     return _decision_node(out.prior_logits, out, state, num_slots, top_k)
 
 
-# At most this many rows, a call runs under ``jax.lax.cond``: the network on so few
-# rows gains little from XLA:CPU's thread pool, and the 0/1-trip loop of
-# ``control_flow.run_if`` costs more than that (``bench/bench_mcts_ab.py``, B = 1:
-# run_if 11-13% slower per search than lax.cond).
-SMALL_BATCH = 2
-
-
 def bucket_sizes(batch: int, num_buckets: int) -> tuple[int, ...]:
     """Sub-batch sizes ``ceil(i * B / num_buckets)``, ``i = 1 .. num_buckets`` (deduplicated)."""
     num_buckets = max(1, min(num_buckets, batch))
@@ -150,10 +143,7 @@ def call_if_needed(needed, fn, params, key, action, embedding, num_buckets: int 
     sizes = bucket_sizes(batch, num_buckets)
     if len(sizes) == 1:
         operands = (params, key, action, embedding)
-        if batch <= SMALL_BATCH:  # too few rows for the thread pool to pay for the loop
-            out = jax.lax.cond(jnp.any(needed), fn, _zeros, *operands)
-        else:
-            out = control_flow.run_if(jnp.any(needed), fn, _zeros(), operands)
+        out = control_flow.cond_by_rows(batch, jnp.any(needed), fn, _zeros(), operands)
         return out, jnp.any(needed).astype(jnp.int32)
     count = jnp.sum(needed.astype(jnp.int32))
     order = jnp.argsort(~needed, stable=True)  # roots that need the call first

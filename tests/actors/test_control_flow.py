@@ -61,3 +61,11 @@ def test_run_if_under_vmap_selects_per_row():
     preds = jnp.array([True, False, True, False])
     got = jax.vmap(lambda p, x: control_flow.run_if(p, lambda: x * 3.0, -x))(preds, xs)
     np.testing.assert_array_equal(got, [0.0, -1.0, 6.0, -3.0])
+
+
+@pytest.mark.parametrize("rows", [1, 64])
+@pytest.mark.parametrize("pred", [True, False])
+def test_cond_by_rows_matches_cond_on_both_paths(rows, pred):
+    x = jnp.arange(3.0)
+    got = jax.jit(lambda p: control_flow.cond_by_rows(rows, p, lambda v: v * 2.0, -x, (x,)))(pred)
+    np.testing.assert_array_equal(got, x * 2.0 if pred else -x)
