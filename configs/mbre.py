@@ -12,7 +12,9 @@ Fields: ``episodes`` glob of maze episode npz files of the TEST split
 ``evaluators.mbre.samplers.make_sampler``), ``seed``; ``sample_chunk`` (samples
 drawn and scored at a time), ``rollout_samples`` / ``rollout_every`` (rollout
 strip: rollouts per stochastic model, column stride), ``log_y`` (MBRE panels),
-``tensorboard`` / ``step`` (summaries under ``DIR/tensorboard`` at that step).
+``tensorboard`` / ``step`` (summaries under ``DIR/tensorboard`` at that step),
+``reconstruction`` (also score each trained model's reconstruction of the whole
+test episodes: ``evaluators.mbre.reconstruction``).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ def get_config(variant: str = "cpu_small") -> ml_collections.ConfigDict:
     c.rollout_every = 8
     c.log_y = True
     c.tensorboard = True  # DIR/tensorboard: final MBRE scalars + rollout strip image
+    c.reconstruction = True  # models with ``reconstruct``: PSNR of the episodes seen whole
     c.step = 0  # TensorBoard step of those summaries (e.g. the evaluated checkpoint step)
     if variant == "paper":
         pass

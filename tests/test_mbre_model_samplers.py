@@ -23,7 +23,7 @@ from configs import maze_vq as vq_configs
 from envs.maze import episode_files
 from evaluators import mbre
 from evaluators.mbre import __main__ as cli
-from evaluators.mbre import model_samplers, samplers
+from evaluators.mbre import model_samplers, reconstruction, samplers
 from learners.frame_vqvae import data as frame_data
 from learners.frame_vqvae.learner import FrameVQVAELearner
 from learners.maze_baselines import data as baseline_data
@@ -32,6 +32,7 @@ from learners.maze_vq import data as vq_data
 from learners.maze_vq import sampling
 from learners.maze_vq.prior_learner import MazePriorLearner
 from learners.maze_vq.state_learner import MazeStateLearner
+from networks import maze_sequence_models as msm
 from networks.maze_transformer import init_cache, interleave
 
 S, H, K_FRAME, M, K, W, A = 16, 4, 16, 3, 16, 4, 6  # frames, grid, codes, codebooks, window
@@ -306,6 +307,9 @@ def test_cli_loads_the_specs(runs, tmp_path):
     assert cli.main([*args, "--set", f"samplers={specs}"]) == 0
     models = json.loads((tmp_path / "mbre.json").read_text())["models"]
     assert list(models) == _specs(runs)[:1] and models[_specs(runs)[0]]["k"] == 2
+    recon = models[_specs(runs)[0]]["reconstruction"]
+    assert set(recon) == {"frame_vqvae", "state_vqvae_posterior"}
+    assert recon["frame_vqvae"]["frames"] == 2 * T_MAX
 
 
 def test_bad_runs_name_the_path(runs, tmp_path):
@@ -339,3 +343,49 @@ def test_bad_runs_name_the_path(runs, tmp_path):
     with pytest.raises(ValueError, match="t0"):
         frames = np.zeros((T_MAX + 1, S, S, 3), np.uint8)
         lstm_sampler.sample(frames, np.zeros(T_MAX, int), 1, T_MAX, np.random.default_rng(0))
+
+
+def test_reconstructions_of_the_trained_models(runs):
+    episodes = mbre.load_episodes(str(runs / "episodes" / "*.npz"))
+    vq, lstm, geco = (samplers.make_sampler(s, episodes) for s in _specs(runs))
+    truth, actions = episodes[0]["frames"][:T_MAX], episodes[0]["actions"][:T_MAX]
+
+    r = vq.reconstruct(truth, actions)
+    assert set(r) == {"frame_vqvae", "state_vqvae_posterior"}
+    assert all(x.first == 0 and x.frames.shape == truth.shape for x in r.values())
+    np.testing.assert_array_equal(
+        r["frame_vqvae"].frames, model_samplers._to_uint8(vq.coder.reconstruct(truth))
+    )
+    m = vq.model  # the posterior path: encoder latents of all frames, decoded
+    codes = vq.coder.encode(truth).astype(np.int32)
+    before = np.concatenate([[A], actions[: T_MAX - 1]]).astype(np.int32)
+    latents = m.state_learner.encode(m.state_state, codes[None], before[None])
+    decoded = sampling.decode_latents(m.state_learner, m.state_state, latents, before[None])
+    expected = sampling.codes_to_frames(vq.coder, np.asarray(decoded)[0])
+    np.testing.assert_array_equal(
+        r["state_vqvae_posterior"].frames, model_samplers._to_uint8(expected)
+    )
+
+    learner, state = load_maze_baseline(str(runs / "lstm"))
+    ((kind, tf_pred),) = lstm.reconstruct(truth, actions, np.random.default_rng(0)).items()
+    assert kind == "teacher_forced" and tf_pred.first == 1
+    np.testing.assert_array_equal(tf_pred.frames[0], truth[0])
+    _, preds = msm.lstm_teacher_forced(
+        learner.network, state.params, jnp.asarray(truth[None, :-1]),
+        jnp.asarray(actions[None, : T_MAX - 1], jnp.int32),
+    )  # fmt: skip
+    np.testing.assert_allclose(
+        tf_pred.frames[1:].astype(int), model_samplers._to_uint8(np.asarray(preds)[0]), atol=1
+    )
+
+    a = geco.reconstruct(truth, actions, np.random.default_rng(3))
+    b = geco.reconstruct(truth, actions, np.random.default_rng(3))
+    assert set(a) == {"posterior"} and a["posterior"].frames.shape == truth.shape
+    np.testing.assert_array_equal(a["posterior"].frames, b["posterior"].frames)
+
+    out = reconstruction.evaluate([vq, lstm, geco], episodes, T_MAX, np.random.default_rng(0))
+    assert out[lstm.name]["teacher_forced"]["frames"] == 2 * (T_MAX - 1)
+    assert out[vq.name]["frame_vqvae"]["frames"] == 2 * T_MAX
+    for kinds in out.values():
+        for q in kinds.values():
+            assert 0 < q["mse"] < 1 and np.isfinite(q["psnr_db"])

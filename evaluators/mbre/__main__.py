@@ -7,7 +7,13 @@ Writes ``DIR/mbre.json``::
 
     {config, normalisation, models: {NAME: {k, t0, t_max, T, cumulative: {mean,
      stderr}, target: {mean, stderr}, episodes, deterministic, sampled_frames,
-     sample_seconds, frames_per_second}}}
+     sample_seconds, frames_per_second[, reconstruction: {KIND: {mse, psnr_db,
+     psnr_of_mean_mse_db, frames}}]}}}
+
+``reconstruction`` (config ``reconstruction``, default on) scores the trained models
+on the whole test episodes seen (``evaluators.mbre.reconstruction``: the VQ model's
+frame-VQVAE and state-VQVAE posterior reconstructions, the GECO posterior, the
+LSTM's teacher-forced predictions), the paper's reconstruction axis beside MBRE.
 
 and ``DIR/mbre.png`` (cumulative and target-frame panels), ``DIR/rollouts.png``
 (ground truth of the first episode over each model's rollouts from its prefix),
@@ -32,6 +38,7 @@ from evaluators import mbre
 from evaluators.mbre import (
     model_samplers,  # noqa: F401  (registers maze_vq, maze_baseline)
     plots,
+    reconstruction,
     samplers,
 )
 from learners.common.summary import SummaryWriter
@@ -58,6 +65,8 @@ def _write_tensorboard(config, out: str, results: dict, strip: np.ndarray) -> No
             scalars[f"mbre/{tag}/cumulative"] = r["cumulative"]["mean"][-1]
             scalars[f"mbre/{tag}/target"] = r["target"]["mean"][-1]
             scalars[f"mbre/{tag}/frames_per_second"] = r["frames_per_second"]
+            for kind, q in r.get("reconstruction", {}).items():
+                scalars[f"mbre/{tag}/reconstruction_psnr/{kind}"] = q["psnr_db"]
         writer.scalars(int(config.get("step", 0)), scalars)
         writer.images(int(config.get("step", 0)), {"mbre/rollouts": strip})
     finally:
@@ -79,6 +88,12 @@ def run(config, out: str, log_fn=print) -> dict:
         np.random.default_rng(config.seed),
         chunk=config.sample_chunk,
     )
+    if config.get("reconstruction", True):
+        scored = reconstruction.evaluate(
+            models, episodes, config.t_max, np.random.default_rng([config.seed, 1])
+        )
+        for name, kinds in scored.items():
+            results[name]["reconstruction"] = kinds
     os.makedirs(out, exist_ok=True)
     summary = {"config": config.to_dict(), "normalisation": NORMALISATION, "models": results}
     with open(os.path.join(out, "mbre.json"), "w") as f:
@@ -100,6 +115,8 @@ def run(config, out: str, log_fn=print) -> dict:
             f"{name}: k={r['k']} cumulative MBRE at T={config.t_max - 1} "
             f"{r['cumulative']['mean'][-1]:.4g}, target {r['target']['mean'][-1]:.4g}"
         )
+        for kind, q in r.get("reconstruction", {}).items():
+            log_fn(f"{name}: reconstruction {kind} {q['psnr_db']:.2f} dB (mse {q['mse']:.4g})")
     return summary
 
 

@@ -30,6 +30,7 @@ import os
 
 import numpy as np
 
+from evaluators.mbre.reconstruction import Reconstruction
 from evaluators.mbre.samplers import register_sampler
 
 
@@ -151,6 +152,26 @@ class MazeVQSampler:
         frames[:, :t0] = prefix
         return frames
 
+    def reconstruct(self, frames, actions, rng=None) -> dict[str, Reconstruction]:
+        """The whole episode seen (``evaluators.mbre.reconstruction``): ``frame_vqvae``
+        (its codes decoded) and ``state_vqvae_posterior`` (the codes through the state
+        VQVAE's encoder, quantiser and decoder, argmax codes decoded); uint8 frames."""
+        frames, actions = np.asarray(frames), np.asarray(actions)
+        t = len(frames)
+        _check_request(self.name, frames, actions, 1, t, self.coder.frame_size)
+        codes = self.coder.encode(frames).astype(np.int32)
+        before = np.concatenate([[self.num_actions], actions[: t - 1]]).astype(np.int32)
+        m = self.model
+        latents = m.state_learner.encode(m.state_state, codes[None], before[None])
+        decoded = self._sampling.decode_latents(
+            m.state_learner, m.state_state, latents, before[None]
+        )
+        posterior = self._sampling.codes_to_frames(self.coder, np.asarray(decoded)[0])
+        return {
+            "frame_vqvae": Reconstruction(_to_uint8(self.coder.decode(codes))),
+            "state_vqvae_posterior": Reconstruction(_to_uint8(posterior)),
+        }
+
 
 class MazeBaselineSampler:
     """The LSTM predictor or the GECO VAE of ``learners.maze_baselines``."""
@@ -166,6 +187,7 @@ class MazeBaselineSampler:
         self.num_samples = 1 if self.deterministic else _optional_int(k, "k")
         self.run = os.path.abspath(str(run))
         self.name = name or f"maze_baseline,run={run}"
+        self._reconstruct_fn = None
 
     def sample(self, prefix_frames, actions, k, t_max, rng):
         prefix, actions = np.asarray(prefix_frames), np.asarray(actions)
@@ -193,6 +215,50 @@ class MazeBaselineSampler:
         if n != k:
             frames = np.broadcast_to(frames, (k, *frames.shape[1:])).copy()
         return frames
+
+    def reconstruct(self, frames, actions, rng) -> dict[str, Reconstruction]:
+        """The whole episode seen (``evaluators.mbre.reconstruction``): the GECO VAE's
+        ``posterior`` pass (z ~ q, drawn from ``rng``), or the LSTM's
+        ``teacher_forced`` next-frame predictions (frames 1 .., ``first = 1``)."""
+        frames, actions = np.asarray(frames), np.asarray(actions)
+        mc = self.learner.model_config
+        t = len(frames)
+        _check_request(self.name, frames, actions, 1, t, mc.frame_size)
+        if actions.size and (actions.min() < 0 or actions.max() >= mc.num_actions):
+            raise ValueError(f"{self.name}: actions must be in [0, {mc.num_actions})")
+        if self._reconstruct_fn is None:
+            self._reconstruct_fn = _baseline_reconstruction(self.learner)
+        out = np.asarray(
+            self._reconstruct_fn(
+                self.state.params,
+                frames[None],
+                actions[None, : t - 1].astype(np.int32),
+                _jax_key(rng),
+            )
+        )[0]
+        if self.deterministic:  # out[i] predicts frame i + 1
+            out = np.concatenate([frames[:1], _to_uint8(out)])
+            return {"teacher_forced": Reconstruction(out, first=1)}
+        return {"posterior": Reconstruction(_to_uint8(out))}
+
+
+def _baseline_reconstruction(learner):
+    """jitted (params, frames uint8 [1, T, S, S, 3], actions int32 [1, T - 1], key) ->
+    LSTM predictions of frames 1 .. T - 1 [1, T - 1, ...] or the GECO posterior
+    reconstruction of frames 0 .. T - 1 [1, T, ...] (floats, [0, 1] scale)."""
+    import jax
+
+    from networks import maze_sequence_models as msm
+
+    net, kind = learner.network, learner.kind
+
+    def fn(params, frames, actions, key):
+        if kind == "lstm":
+            return msm.lstm_teacher_forced(net, params, frames[:, :-1], actions)[1]
+        u = msm.previous_actions(actions, net.config.num_actions)
+        return msm.geco_observe(net, params, frames, u, key).recon
+
+    return jax.jit(fn)
 
 
 register_sampler("maze_vq", MazeVQSampler)

@@ -9,7 +9,7 @@ import pytest
 from envs.maze import episode_files
 from evaluators import mbre
 from evaluators.mbre import __main__ as cli
-from evaluators.mbre import metrics, plots, samplers
+from evaluators.mbre import metrics, plots, reconstruction, samplers
 
 CONFIG = os.path.join(os.path.dirname(__file__), "..", "..", "configs", "mbre.py") + ":cpu_small"
 
@@ -146,3 +146,42 @@ def test_bad_inputs_name_the_input(tmp_path, override, named):
     with pytest.raises(SystemExit) as e:
         cli.main(args)
     assert named in str(e.value)
+
+
+class _ConstantReconstructor:
+    """Reconstructs every frame as grey level ``value`` (uint8); frame 0 deliberately
+    wrong and excluded when ``first=1``."""
+
+    deterministic = True
+    num_samples = None
+
+    def __init__(self, name, value, first):
+        self.name, self.value, self.first = name, value, first
+
+    def reconstruct(self, frames, actions, rng):
+        out = np.full_like(frames, self.value)
+        out[0] = 255
+        return {"const": reconstruction.Reconstruction(out, self.first)}
+
+
+def test_reconstruction_scores_frames_from_first_by_hand():
+    frames = np.zeros((5, 4, 4, 3), np.uint8)
+    episodes = [{"frames": frames, "actions": np.zeros(5, np.int64)}] * 2
+    models = [
+        _ConstantReconstructor("grey", 51, first=1),  # 51 / 255 = 0.2 -> mse 0.04
+        _ConstantReconstructor("all", 51, first=0),
+        samplers.make_sampler("repeat_last", episodes),  # no reconstruct: left out
+    ]
+    out = reconstruction.evaluate(models, episodes, 5, np.random.default_rng(0))
+    assert set(out) == {"grey", "all"}
+    grey = out["grey"]["const"]
+    assert grey["frames"] == 8  # frames 1..4 of two episodes
+    assert grey["mse"] == pytest.approx(0.04)
+    assert grey["psnr_db"] == pytest.approx(10 * np.log10(1 / 0.04))
+    everything = out["all"]["const"]  # frame 0 (error 1.0) now counts: 1 of 5 frames
+    assert everything["frames"] == 10
+    assert everything["mse"] == pytest.approx((1.0 + 4 * 0.04) / 5)
+    assert everything["psnr_of_mean_mse_db"] == pytest.approx(10 * np.log10(5 / 1.16))
+    assert everything["psnr_db"] == pytest.approx((0.0 + 4 * 10 * np.log10(25)) / 5)
+    with pytest.raises(ValueError, match="shape"):
+        reconstruction.frame_mse(frames[:, :2], frames)
