@@ -108,9 +108,10 @@ def evaluate(
     """MBRE of every sampler on every episode.
 
     Returns ``{sampler.name: {k, t0, t_max, T, cumulative: {mean, stderr},
-    target: {mean, stderr}, episodes, sampled_frames, sample_seconds,
-    frames_per_second, deterministic}}`` with curves as float lists over
-    T = t0 .. t_max - 1. ``frames_per_second`` counts predicted frames
+    target: {mean, stderr}, final_per_episode: {cumulative, target}, episodes,
+    sampled_frames, sample_seconds, frames_per_second, deterministic}}`` with curves
+    as float lists over T = t0 .. t_max - 1 and each episode's values at
+    T = t_max - 1 in episode order (for paired comparisons of models). ``frames_per_second`` counts predicted frames
     (k * (t_max - t0) per episode) over the time spent in ``sampler.sample``
     (None if that time rounds to 0).
     """
@@ -135,6 +136,9 @@ def evaluate(
             "t_max": t_max,
             "T": list(range(t0, t_max)),
             **{c: {m: v.tolist() for m, v in agg[c].items()} for c in ("cumulative", "target")},
+            "final_per_episode": {
+                c: [float(curve[c][-1]) for curve in curves] for c in ("cumulative", "target")
+            },
             "episodes": len(episodes),
             "deterministic": bool(sampler.deterministic),
             "sampled_frames": frames,

@@ -81,6 +81,12 @@ def test_oracle_is_zero_and_more_noisy_samples_never_hurt(tmp_path):
         for name in ("cumulative", "target"):
             assert np.all(np.array(large[name]["mean"]) <= np.array(small[name]["mean"]))
     assert curves[2]["cumulative"]["mean"][-1] < curves[0]["cumulative"]["mean"][-1]
+    for c in curves:  # per-episode values at the last T, whose mean is the curve's end
+        for name in ("cumulative", "target"):
+            finals = c["final_per_episode"][name]
+            assert len(finals) == 3
+            assert np.mean(finals) == pytest.approx(c[name]["mean"][-1])
+    assert out["oracle"]["final_per_episode"]["cumulative"] == [0.0, 0.0, 0.0]
     repeat = samplers.make_sampler("repeat_last")
     assert mbre.model_k(repeat, 1000) == 1
     rows = mbre.rollouts(noisy[1], episodes[0], 3, 10, 2, seed=0)

@@ -48,3 +48,17 @@ def test_pretrained_maze_vq_samples_continuations(episode):
     again = sampler.sample(episode.frames[:t0], episode.actions, k, t_max, np.random.default_rng(0))
     np.testing.assert_array_equal(out, again)  # seeded
     assert not np.array_equal(out[0, t0:], out[1, t0:])  # k distinct samples
+
+
+def test_pretrained_maze_vq_reconstructs_an_unseen_episode(episode):
+    sampler = samplers.make_sampler(f"maze_vq,run={MAZE_VQ},frame_vqvae={FRAME}")
+    out = sampler.reconstruct(episode.frames, episode.actions)
+    psnr = {}
+    for kind, r in out.items():
+        assert r.frames.shape == episode.frames.shape and r.frames.dtype == np.uint8
+        mse = np.mean((r.frames / 255.0 - episode.frames / 255.0) ** 2)
+        psnr[kind] = 10 * np.log10(1 / mse)
+    # test split (MBRE run, BENCHMARKS.md): frame VQVAE ~30 dB, through the state VQVAE ~20 dB;
+    # the state VQVAE's 32 latents per step keep less than the 256 frame codes they encode.
+    assert psnr["frame_vqvae"] > 25.0 and psnr["state_vqvae_posterior"] > 15.0, psnr
+    assert psnr["state_vqvae_posterior"] < psnr["frame_vqvae"], psnr
