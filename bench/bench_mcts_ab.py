@@ -26,11 +26,10 @@ sys.path.insert(0, ROOT)
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from actors import mcts  # noqa: E402
 from actors.mcts import expansion as new_expansion  # noqa: E402
 from actors.mcts import policies  # noqa: E402
 from actors.mcts import search as new_search  # noqa: E402
-from bench.bench_mcts_model import PRETRAINED, load_bundle, positions  # noqa: E402
+from bench.bench_mcts_model import PRETRAINED, load_bundle, positions, search_fn  # noqa: E402
 from bench.machine import describe  # noqa: E402
 
 
@@ -61,21 +60,7 @@ def build(bundle, fns, batch: int, sims: int):
     _, obs, legal = positions(batch)
     root = bundle.root(obs)
 
-    @jax.jit
-    def run(params, key, prior, value, state, invalid):
-        r = mcts.RootFnOutput(prior_logits=prior, value=value, embedding=fns.root_embedding(state))
-        return mcts.stochastic_muzero_policy(
-            params,
-            key,
-            r,
-            decision_recurrent_fn=fns.decision_fn,
-            chance_recurrent_fn=fns.chance_fn,
-            num_simulations=sims,
-            invalid_actions=invalid,
-            chance_mode="neutral",
-            dirichlet_fraction=0.0,
-        )
-
+    run = search_fn(fns, sims, chance_mode="neutral", dirichlet_fraction=0.0)
     args = (bundle.params, jax.random.PRNGKey(0), root.prior_logits, root.value)
     args += (root.embedding, jnp.asarray(~legal))
     jax.block_until_ready(run(*args))  # compiles with the modules installed now

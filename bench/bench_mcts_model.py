@@ -99,6 +99,35 @@ def network_alone_fn(fns, key, size: int, nd: int, nc: int):
     return network_alone
 
 
+def search_fn(fns, sims: int, policy=None, **extra):
+    """jitted ``(params, key, prior, value, root state, invalid) -> policy output`` of
+    ``policy`` (default ``actors.mcts.stochastic_muzero_policy``; or mctx's) over the
+    bundle's stochastic fns ``fns`` with ``sims`` simulations and ``extra`` options."""
+    from actors import mcts
+
+    policy = policy or mcts.stochastic_muzero_policy
+
+    @jax.jit
+    def run(params, key, prior, value, state, invalid):
+        r = mcts.RootFnOutput(prior_logits=prior, value=value, embedding=fns.root_embedding(state))
+        if policy is not mcts.stochastic_muzero_policy:
+            import mctx
+
+            r = mctx.RootFnOutput(prior_logits=prior, value=value, embedding=r.embedding)
+        return policy(
+            params,
+            key,
+            r,
+            decision_recurrent_fn=fns.decision_fn,
+            chance_recurrent_fn=fns.chance_fn,
+            num_simulations=sims,
+            invalid_actions=invalid,
+            **extra,
+        )
+
+    return run
+
+
 def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work):
     from actors import mcts
 
@@ -120,25 +149,7 @@ def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work):
             policy = mcts.stochastic_muzero_policy
             extra = {"chance_mode": "neutral", "dirichlet_fraction": 0.0}
 
-        @jax.jit
-        def run(params, key, prior, value, state, invalid, fns=fns, policy=policy, extra=extra):
-            r = mcts.RootFnOutput(
-                prior_logits=prior, value=value, embedding=fns.root_embedding(state)
-            )
-            if policy is not mcts.stochastic_muzero_policy:
-                import mctx
-
-                r = mctx.RootFnOutput(prior_logits=prior, value=value, embedding=r.embedding)
-            return policy(
-                params,
-                key,
-                r,
-                decision_recurrent_fn=fns.decision_fn,
-                chance_recurrent_fn=fns.chance_fn,
-                num_simulations=sims,
-                invalid_actions=invalid,
-                **extra,
-            )
+        run = search_fn(fns, sims, policy, **extra)
 
         args = (bundle.params, key, root.prior_logits, root.value, root.embedding, invalid)
         out = jax.block_until_ready(run(*args))  # compile; the call plan comes from this run

@@ -126,9 +126,7 @@ class Block(nn.Module):
         return x + self.mlp_out(nn.gelu(self.mlp_in(self.ln2(x))))
 
     def __call__(self, x: jax.Array) -> jax.Array:
-        q, k, v = self._heads(x)
-        n = x.shape[1]
-        return self._finish(x, q, k, v, jnp.tril(jnp.ones((n, n), bool)))
+        return self.prefill(x)[0]
 
     def prefill(self, x: jax.Array):
         """x [B, L, d] at positions 0..L-1 -> (x, (k, v) [B, L, H, dh]) for the cache."""

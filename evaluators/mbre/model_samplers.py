@@ -73,6 +73,12 @@ def _check_request(name, prefix, actions, k, t_max, frame_size: int) -> None:
         raise ValueError(f"{name}: k must be >= 1, got {k}")
 
 
+def _check_actions(name, actions: np.ndarray, num_actions: int) -> None:
+    """ValueError naming the sampler unless every action is in [0, num_actions)."""
+    if actions.size and (actions.min() < 0 or actions.max() >= num_actions):
+        raise ValueError(f"{name}: actions must be in [0, {num_actions})")
+
+
 class MazeVQSampler:
     """Frame VQVAE + state VQVAE + Transformer prior (see the module docstring)."""
 
@@ -131,8 +137,7 @@ class MazeVQSampler:
         prefix, actions = np.asarray(prefix_frames), np.asarray(actions)
         _check_request(self.name, prefix, actions, k, t_max, self.coder.frame_size)
         t0 = len(prefix)
-        if actions.size and (actions.min() < 0 or actions.max() >= self.num_actions):
-            raise ValueError(f"{self.name}: actions must be in [0, {self.num_actions})")
+        _check_actions(self.name, actions, self.num_actions)
         codes = self.coder.encode(prefix)  # [t0, h, w]
         before = np.concatenate([[self.num_actions], actions[: t_max - 1]]).astype(np.int32)
         m = self.model
@@ -196,8 +201,7 @@ class MazeBaselineSampler:
         t0, k = len(prefix), int(k)
         if t0 == t_max:
             return np.broadcast_to(prefix[None], (k, *prefix.shape)).copy()
-        if actions.size and (actions.min() < 0 or actions.max() >= mc.num_actions):
-            raise ValueError(f"{self.name}: actions must be in [0, {mc.num_actions})")
+        _check_actions(self.name, actions, mc.num_actions)
         n = 1 if self.deterministic else k
         # the sampler's out[:, :, t] is frame t + 1: actions a_0 .. a_{t_max-2} give x_1 .. x_{t_max-1}
         out = self.learner.sampler(
@@ -224,8 +228,7 @@ class MazeBaselineSampler:
         mc = self.learner.model_config
         t = len(frames)
         _check_request(self.name, frames, actions, 1, t, mc.frame_size)
-        if actions.size and (actions.min() < 0 or actions.max() >= mc.num_actions):
-            raise ValueError(f"{self.name}: actions must be in [0, {mc.num_actions})")
+        _check_actions(self.name, actions, mc.num_actions)
         if self._reconstruct_fn is None:
             self._reconstruct_fn = _baseline_reconstruction(self.learner)
         out = np.asarray(

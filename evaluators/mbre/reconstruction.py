@@ -40,10 +40,10 @@ class Reconstruction(NamedTuple):
 
 def frame_mse(recon: np.ndarray, truth: np.ndarray) -> np.ndarray:
     """float64 [T] per-frame MSE of recon vs truth, both [T, S, S, 3] (uint8 or [0, 1] floats)."""
-    recon, truth = metrics.to_unit_float(recon), metrics.to_unit_float(truth)
+    recon, truth = np.asarray(recon), np.asarray(truth)
     if recon.shape != truth.shape:
         raise ValueError(f"reconstruction shape {recon.shape} != frames {truth.shape}")
-    return np.mean((recon.astype(np.float64) - truth) ** 2, axis=(1, 2, 3))
+    return metrics.squared_errors(recon[None], truth)[0]
 
 
 def psnr(mse: np.ndarray) -> np.ndarray:
