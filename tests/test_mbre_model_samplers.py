@@ -10,6 +10,7 @@ a trained run holds at a later step (training steps would only add compile time)
 import functools
 import json
 import os
+import re
 import shutil
 
 import jax
@@ -382,6 +383,12 @@ def test_reconstructions_of_the_trained_models(runs):
     b = geco.reconstruct(truth, actions, np.random.default_rng(3))
     assert set(a) == {"posterior"} and a["posterior"].frames.shape == truth.shape
     np.testing.assert_array_equal(a["posterior"].frames, b["posterior"].frames)
+
+    for s in (vq, lstm, geco):  # bad input names the sampler
+        with pytest.raises(ValueError, match=re.escape(f"{s.name}: actions must be in")):
+            s.reconstruct(truth, np.full_like(actions, A), np.random.default_rng(0))
+        with pytest.raises(ValueError, match=re.escape(s.name)):
+            s.reconstruct(truth[..., :2], actions, np.random.default_rng(0))
 
     out = reconstruction.evaluate([vq, lstm, geco], episodes, T_MAX, np.random.default_rng(0))
     assert out[lstm.name]["teacher_forced"]["frames"] == 2 * (T_MAX - 1)

@@ -164,6 +164,7 @@ class MazeVQSampler:
         frames, actions = np.asarray(frames), np.asarray(actions)
         t = len(frames)
         _check_request(self.name, frames, actions, 1, t, self.coder.frame_size)
+        _check_actions(self.name, actions, self.num_actions)
         codes = self.coder.encode(frames).astype(np.int32)
         before = np.concatenate([[self.num_actions], actions[: t - 1]]).astype(np.int32)
         m = self.model
