@@ -79,7 +79,8 @@ def trajectory_dataset(
         lambda f: tf.data.TFRecordDataset(f, compression_type=schema.COMPRESSION),
         cycle_length=min(4, len(paths)),
         num_parallel_calls=tf.data.AUTOTUNE,
-        deterministic=not shuffle_files,
+        # Seeded reads are reproducible; unseeded shuffled ones take records as they come.
+        deterministic=seed is not None or not shuffle_files,
     )
     if shard is not None and not by_file:
         records = records.shard(shard[1], shard[0])
@@ -140,9 +141,18 @@ def pack_mask(mask: tf.Tensor) -> tf.Tensor:
 
 
 def make_window(
-    traj: dict, length: int, start: tf.Tensor, packed: bool = False, num_codebooks: int = 0
+    traj: dict,
+    length: int,
+    start: tf.Tensor,
+    packed: bool = False,
+    num_codebooks: int = 0,
+    key: tf.Tensor | None = None,
 ) -> dict:
-    """The window of ``length`` steps of one parsed trajectory from ``start``."""
+    """The window of ``length`` steps of one parsed trajectory from ``start``.
+
+    ``key`` (int64 [2], optional): a stateless seed for the random padding actions
+    after the game's end, so a seeded stream is reproducible.
+    """
     num_steps = traj["num_steps"]
     t = start + tf.range(length, dtype=tf.int32)
     valid = t < num_steps
@@ -150,7 +160,12 @@ def make_window(
     clipped = tf.minimum(t, last)
     obs_ext = tf.concat([traj["observations"], traj["final_observation"][None]], axis=0)
     observation = tf.gather(obs_ext, tf.minimum(t, num_steps))
-    random_actions = tf.random.uniform([length], 0, NUM_ACTIONS, dtype=tf.int32)
+    if key is None:
+        random_actions = tf.random.uniform([length], 0, NUM_ACTIONS, dtype=tf.int32)
+    else:
+        random_actions = tf.random.stateless_uniform(
+            [length], key, minval=0, maxval=NUM_ACTIONS, dtype=tf.int32
+        )
     action = tf.where(valid, tf.gather(traj["actions"], clipped), random_actions)
     reward = tf.where(valid, tf.gather(traj["rewards"], clipped), 0.0)
     final_value = traj["value_targets"][last]
@@ -194,18 +209,37 @@ def window_dataset(
     shard: tuple[int, int] | None = None,
     num_codebooks: int = 0,
 ) -> tf.data.Dataset:
-    """Windows (see module docstring), one per trajectory visit, start ~ U[0, T)."""
+    """Windows (see module docstring), one per trajectory visit, start ~ U[0, T).
+
+    With a ``seed`` the stream is reproducible: every call yields the same records
+    in the same order, with the same window starts and padding actions.
+    """
     trajectories = trajectory_dataset(
         pattern, shuffle_files=seed is not None or repeat, seed=seed, shard=shard, repeat=repeat
     )
     if shuffle_buffer:
         trajectories = trajectories.shuffle(shuffle_buffer, seed=seed)
 
-    def to_window(traj):
-        start = tf.random.uniform([], 0, traj["num_steps"], dtype=tf.int32)
-        return make_window(traj, length, start, packed, num_codebooks)
+    if seed is None:
 
-    return trajectories.map(to_window, num_parallel_calls=tf.data.AUTOTUNE)
+        def to_window(traj):
+            start = tf.random.uniform([], 0, traj["num_steps"], dtype=tf.int32)
+            return make_window(traj, length, start, packed, num_codebooks)
+
+        return trajectories.map(to_window, num_parallel_calls=tf.data.AUTOTUNE)
+
+    def to_seeded_window(index, traj):
+        # Stateless draws keyed by (seed, position in the stream): the start and the
+        # padding actions do not depend on how the parallel map schedules.
+        keys = tf.random.experimental.stateless_split(
+            tf.stack([tf.constant(seed, tf.int64), index]), 2
+        )
+        start = tf.random.stateless_uniform(
+            [], keys[0], minval=0, maxval=traj["num_steps"], dtype=tf.int32
+        )
+        return make_window(traj, length, start, packed, num_codebooks, key=keys[1])
+
+    return trajectories.enumerate().map(to_seeded_window, num_parallel_calls=tf.data.AUTOTUNE)
 
 
 def window_signature(

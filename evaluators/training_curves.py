@@ -34,8 +34,8 @@ def read_metrics(workdir: str) -> list[dict]:
     return rows
 
 
-def curve(rows: list[dict], metric: str) -> dict:
-    """{"steps": [...], "seconds": [...], "values": [...], "clock": ...} of ``metric``."""
+def seconds_at_steps(rows: list[dict]) -> tuple[str, dict[int, float]]:
+    """(clock, {logged step: training seconds}) from the learner's train/ rows."""
     seconds_at: dict[int, float] = {}
     clock = "budget" if any("train/budget_seconds" in r for r in rows) else "wall (integrated)"
     elapsed, last_step = 0.0, 0
@@ -46,6 +46,12 @@ def curve(rows: list[dict], metric: str) -> dict:
             elapsed += (r["step"] - last_step) / r["train/steps_per_sec"]
         last_step = r["step"]
         seconds_at[r["step"]] = elapsed
+    return clock, seconds_at
+
+
+def curve(rows: list[dict], metric: str) -> dict:
+    """{"steps": [...], "seconds": [...], "values": [...], "clock": ...} of ``metric``."""
+    clock, seconds_at = seconds_at_steps(rows)
     steps, seconds, values = [], [], []
     for r in rows:
         if metric in r:

@@ -62,6 +62,19 @@ def test_windows_start_anywhere(single_dataset):
     assert min(padded) < 10 and max(padded) == 10  # some windows run past the end
 
 
+def test_seeded_window_streams_repeat_exactly(single_dataset):
+    out, _ = single_dataset
+    pattern = schema.shard_pattern(str(out), "*")  # every shard: a parallel interleave
+
+    def draw(seed):
+        ds = readers.window_dataset(pattern, 10, seed=seed, repeat=False, shuffle_buffer=64)
+        return [(w["observation"].tobytes(), w["action"].tobytes()) for w in ds.as_numpy_iterator()]
+
+    first, again, other = draw(4), draw(4), draw(5)
+    assert len(first) > 10 and first == again  # same files, records and window starts
+    assert sorted(first) != sorted(other)  # another seed draws other starts
+
+
 def test_transitions(single_dataset):
     out, _ = single_dataset
     pattern = schema.shard_pattern(str(out), "train")
