@@ -21,8 +21,8 @@ budget seconds, else wall seconds of training steps integrated from step rates).
 
 Writes ``DIR/curves.json`` ({run: {clock, points: [{step, seconds, interpolated,
 root: {...}}]}}), ``DIR/validation_top1.png`` (root top-1 and top-5 among legal
-moves against training seconds, with the ``--goal`` line and the ``--anchor``
-lines) and each checkpoint's report under ``DIR/reports/<run>/<step>.json``.
+moves against training seconds; hollow markers where the seconds are interpolated;
+the ``--goal`` and ``--anchor`` lines on the top-1 panel) and each checkpoint's report under ``DIR/reports/<run>/<step>.json``.
 Reports already there are reused, so rerunning while training goes on scores only
 the new checkpoints.
 """
@@ -154,21 +154,32 @@ def plot(curves: dict, path: str, goal: float | None, anchors: dict[str, float])
     for ax, (key, label) in zip(axes, PLOTTED, strict=True):
         for name, run in curves.items():
             pts = [p for p in run["points"] if p["root"].get(key) is not None]
-            ax.plot(
+            (line,) = ax.plot(
                 [p["seconds"] for p in pts],
                 [p["root"][key] for p in pts],
-                "o-",
-                ms=4,
+                "-",
                 label=f"{name} ({run['clock']})",
             )
-        if goal is not None:
-            ax.axhline(goal, color="k", ls="--", lw=1, label=f"goal {goal:g}")
-        for anchor, value in anchors.items():
-            ax.axhline(value, color="grey", ls=":", lw=1, label=f"{anchor} {value:g}")
+            for hollow in (False, True):  # interpolated training times: hollow markers
+                sub = [p for p in pts if p["interpolated"] == hollow]
+                ax.plot(
+                    [p["seconds"] for p in sub],
+                    [p["root"][key] for p in sub],
+                    "o",
+                    ms=4,
+                    color=line.get_color(),
+                    mfc="white" if hollow else line.get_color(),
+                )
         ax.set_xlabel("training seconds")
         ax.set_title(label)
         ax.set_ylim(0, 1)
         ax.grid(alpha=0.3)
+    # The goal and the anchors are top-1 figures: drawn on that panel only.
+    if goal is not None:
+        axes[0].axhline(goal, color="k", ls="--", lw=1, label=f"goal {goal:g}")
+    for anchor, value in anchors.items():
+        axes[0].axhline(value, color="grey", ls=":", lw=1, label=f"{anchor} {value:g}")
+    for ax in axes:
         ax.legend(fontsize=7)
     axes[0].set_ylabel("validation accuracy")
     fig.tight_layout()
