@@ -1,0 +1,166 @@
+"""Where the Reverb path's CPU goes: raw sampling (no expansion) by tf.data pipeline shape.
+
+  python bench/bench_reverb_sampling.py --records '/work/data/chess/single/train/*.tfrecord.gz' \
+      [--windows 4096] [--batch 256] [--length 10] [--batches 300] [--rounds 4] \
+      [--windows_per_item 32 64 128]
+
+For each G (windows per Reverb item) a fresh in-process server is filled with the
+same packed windows, then four ways of turning Reverb samples into packed numpy
+batches are timed in alternating rounds, by batches/s and by CPU milliseconds of
+the whole process per batch (server threads included: an in-process client reads
+the table directly, without gRPC):
+
+* ``current``: ``pipeline.replay.iterators.ReverbBatchIterator``'s tf.data graph
+  (map to data, batch items, map to merge, prefetch);
+* ``one_map``: batch first, one map that merges;
+* ``numpy_merge``: batch, prefetch, the merge as numpy reshapes;
+* ``numpy_merge_no_autotune``: the same with tf.data's autotuner off.
+
+Prints one JSON line per G with the medians. The expansion to the learners' batch
+dict (``readers.unpack_windows``) is not included: it is the same on both paths.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import platform
+import sys
+import time
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+
+
+def _fill(windows: dict, group: int, length: int):
+    import reverb
+
+    from configs import data
+    from pipeline.replay import tables
+
+    count = len(next(iter(windows.values())))
+    config = data.get_config()
+    config.windows.length = length
+    config.replay.max_size = count
+    config.replay.windows_per_item = group
+    config.replay.rate_limiter.min_size_to_sample = 1
+    server = tables.start_server(config)
+    client = reverb.Client(f"localhost:{server.port}")
+    with client.trajectory_writer(num_keep_alive_refs=1) as writer:
+        for i in range(0, count - group + 1, group):
+            step = {k: v[i : i + group] for k, v in windows.items()}
+            writer.append(step)
+            writer.create_item(config.replay.table, 1.0, {k: writer.history[k][-1] for k in step})
+            if (i // group) % 32 == 31:
+                writer.flush(block_until_num_items=8)
+        writer.flush()
+    return server, config.replay.table
+
+
+def pipelines(address: str, table: str, batch: int, group: int) -> dict:
+    """name -> function returning an iterator of packed numpy batches [batch, ...]."""
+    import reverb
+    import tensorflow as tf
+
+    items = batch // group
+
+    def base():
+        return reverb.TrajectoryDataset.from_table_signature(
+            address, table, max_in_flight_samples_per_worker=max(4, 2 * items)
+        )
+
+    def merge(data):
+        return {k: tf.reshape(v, [batch, *v.shape[2:]]) for k, v in data.items()}
+
+    def current():
+        ds = (
+            base()
+            .map(lambda s: s.data, num_parallel_calls=tf.data.AUTOTUNE)
+            .batch(items, drop_remainder=True)
+            .map(merge, num_parallel_calls=tf.data.AUTOTUNE)
+            .prefetch(4)
+        )
+        return ds.as_numpy_iterator()
+
+    def one_map():
+        ds = base().batch(items, drop_remainder=True).map(lambda s: merge(s.data)).prefetch(4)
+        return ds.as_numpy_iterator()
+
+    def numpy_merge(autotune: bool = True):
+        ds = base().batch(items, drop_remainder=True).prefetch(4)
+        if not autotune:
+            options = tf.data.Options()
+            options.autotune.enabled = False
+            ds = ds.with_options(options)
+        for sample in ds.as_numpy_iterator():
+            yield {k: v.reshape(batch, *v.shape[2:]) for k, v in sample.data.items()}
+
+    return {
+        "current": current,
+        "one_map": one_map,
+        "numpy_merge": numpy_merge,
+        "numpy_merge_no_autotune": lambda: numpy_merge(autotune=False),
+    }
+
+
+def main() -> None:
+    import numpy as np
+
+    from beam_jobs import readers
+    from pipeline.replay import iterators
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--records", required=True)
+    p.add_argument("--windows", type=int, default=4096)
+    p.add_argument("--batch", type=int, default=256)
+    p.add_argument("--length", type=int, default=10)
+    p.add_argument("--batches", type=int, default=300)
+    p.add_argument("--rounds", type=int, default=4)
+    p.add_argument("--windows_per_item", type=int, nargs="+", default=[32, 64, 128])
+    args = p.parse_args()
+    for group in args.windows_per_item:
+        if args.batch % group:
+            raise ValueError(f"--batch {args.batch} is not a multiple of G={group}")
+    windows = iterators.collect_windows(
+        readers.window_dataset(args.records, args.length, seed=0, packed=True), args.windows
+    )
+    window_bytes = sum(v[0].nbytes for v in windows.values())
+    for group in args.windows_per_item:
+        server, table = _fill(windows, group, args.length)
+        makers = pipelines(f"localhost:{server.port}", table, args.batch, group)
+        rates = {name: [] for name in makers}
+        cpu_ms = {name: [] for name in makers}
+        for _ in range(args.rounds):
+            for name, make in makers.items():
+                it = make()
+                for _ in range(10):
+                    next(it)
+                c0, t0 = time.process_time(), time.perf_counter()
+                for _ in range(args.batches):
+                    next(it)
+                c1, t1 = time.process_time(), time.perf_counter()
+                rates[name].append(round(args.batches / (t1 - t0), 1))
+                cpu_ms[name].append(round((c1 - c0) / args.batches * 1e3, 3))
+                del it
+        server.stop()
+        print(
+            json.dumps(
+                {
+                    "windows_per_item": group,
+                    "items_per_batch": args.batch // group,
+                    "window_bytes": int(window_bytes),
+                    "median_batches_per_s": {k: float(np.median(v)) for k, v in rates.items()},
+                    "median_cpu_ms_per_batch": {k: float(np.median(v)) for k, v in cpu_ms.items()},
+                    "batches_per_s": rates,
+                    "cpu_ms_per_batch": cpu_ms,
+                    "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+                    "load_1m": round(os.getloadavg()[0], 2),
+                }
+            ),
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
