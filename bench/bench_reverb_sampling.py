@@ -26,11 +26,12 @@ import argparse
 import json
 import os
 import pathlib
-import platform
 import sys
 import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+
+from bench.machine import describe  # noqa: E402
 
 
 def _fill(windows: dict, group: int, length: int):
@@ -154,7 +155,7 @@ def main() -> None:
                     "median_cpu_ms_per_batch": {k: float(np.median(v)) for k, v in cpu_ms.items()},
                     "batches_per_s": rates,
                     "cpu_ms_per_batch": cpu_ms,
-                    "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+                    "machine": describe(),
                     "load_1m": round(os.getloadavg()[0], 2),
                 }
             ),
