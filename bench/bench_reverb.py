@@ -31,53 +31,28 @@ def _rate(iterator, batches: int, warmup: int = 10) -> float:
 
 def main() -> None:
     import numpy as np
-    import reverb
 
-    from beam_jobs import readers
-    from configs import data
-    from pipeline.replay import iterators, tables
+    from bench import reverb_fixture
+    from pipeline.replay import iterators
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--records", required=True)
-    parser.add_argument("--windows", type=int, default=4096)
-    parser.add_argument("--batch", type=int, default=256)
-    parser.add_argument("--length", type=int, default=10)
-    parser.add_argument("--batches", type=int, default=200)
-    parser.add_argument("--rounds", type=int, default=3)
+    reverb_fixture.add_window_arguments(parser, batches=200, rounds=3)
     parser.add_argument("--windows_per_item", type=int, default=32)
     args = parser.parse_args()
 
     start = time.perf_counter()
-    windows = iterators.collect_windows(
-        readers.window_dataset(args.records, args.length, seed=0, packed=True), args.windows
-    )
+    windows = reverb_fixture.collect(args.records, args.length, args.windows)
     window_seconds = time.perf_counter() - start
-
-    config = data.get_config()
-    config.windows.length = args.length
-    config.replay.max_size = args.windows
-    config.replay.windows_per_item = args.windows_per_item
-    config.replay.rate_limiter.min_size_to_sample = 1
-    server = tables.start_server(config)
-    client = reverb.Client(f"localhost:{server.port}")
-    start = time.perf_counter()
-    group = args.windows_per_item
-    with client.trajectory_writer(num_keep_alive_refs=1) as writer:
-        for i in range(0, args.windows - group + 1, group):
-            step = {k: v[i : i + group] for k, v in windows.items()}
-            writer.append(step)
-            writer.create_item(config.replay.table, 1.0, {k: writer.history[k][-1] for k in step})
-            if (i // group) % 32 == 31:
-                writer.flush(block_until_num_items=8)
-        writer.flush()
-    insert_rate = args.windows / (time.perf_counter() - start)
+    server, table, insert_rate = reverb_fixture.fill_table(
+        windows, args.windows_per_item, args.length
+    )
 
     address = f"localhost:{server.port}"
     rates = {"in_memory": [], "reverb": []}
     for round_index in range(args.rounds):  # alternate to even out load swings
         with iterators.InMemoryBatchIterator(windows, args.batch, seed=round_index) as it:
             rates["in_memory"].append(_rate(it, args.batches))
-        with iterators.ReverbBatchIterator(address, config.replay.table, args.batch) as it:
+        with iterators.ReverbBatchIterator(address, table, args.batch) as it:
             rates["reverb"].append(_rate(it, args.batches))
     server.stop()
     results = {

@@ -34,31 +34,6 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 from bench.machine import describe  # noqa: E402
 
 
-def _fill(windows: dict, group: int, length: int):
-    import reverb
-
-    from configs import data
-    from pipeline.replay import tables
-
-    count = len(next(iter(windows.values())))
-    config = data.get_config()
-    config.windows.length = length
-    config.replay.max_size = count
-    config.replay.windows_per_item = group
-    config.replay.rate_limiter.min_size_to_sample = 1
-    server = tables.start_server(config)
-    client = reverb.Client(f"localhost:{server.port}")
-    with client.trajectory_writer(num_keep_alive_refs=1) as writer:
-        for i in range(0, count - group + 1, group):
-            step = {k: v[i : i + group] for k, v in windows.items()}
-            writer.append(step)
-            writer.create_item(config.replay.table, 1.0, {k: writer.history[k][-1] for k in step})
-            if (i // group) % 32 == 31:
-                writer.flush(block_until_num_items=8)
-        writer.flush()
-    return server, config.replay.table
-
-
 def pipelines(address: str, table: str, batch: int, group: int) -> dict:
     """name -> function returning an iterator of packed numpy batches [batch, ...]."""
     import reverb
@@ -108,27 +83,19 @@ def pipelines(address: str, table: str, batch: int, group: int) -> dict:
 def main() -> None:
     import numpy as np
 
-    from beam_jobs import readers
-    from pipeline.replay import iterators
+    from bench import reverb_fixture
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--records", required=True)
-    p.add_argument("--windows", type=int, default=4096)
-    p.add_argument("--batch", type=int, default=256)
-    p.add_argument("--length", type=int, default=10)
-    p.add_argument("--batches", type=int, default=300)
-    p.add_argument("--rounds", type=int, default=4)
+    reverb_fixture.add_window_arguments(p, batches=300, rounds=4)
     p.add_argument("--windows_per_item", type=int, nargs="+", default=[32, 64, 128])
     args = p.parse_args()
     for group in args.windows_per_item:
         if args.batch % group:
             raise ValueError(f"--batch {args.batch} is not a multiple of G={group}")
-    windows = iterators.collect_windows(
-        readers.window_dataset(args.records, args.length, seed=0, packed=True), args.windows
-    )
+    windows = reverb_fixture.collect(args.records, args.length, args.windows)
     window_bytes = sum(v[0].nbytes for v in windows.values())
     for group in args.windows_per_item:
-        server, table = _fill(windows, group, args.length)
+        server, table, _ = reverb_fixture.fill_table(windows, group, args.length)
         makers = pipelines(f"localhost:{server.port}", table, args.batch, group)
         rates = {name: [] for name in makers}
         cpu_ms = {name: [] for name in makers}
