@@ -220,15 +220,10 @@ def window_dataset(
     if shuffle_buffer:
         trajectories = trajectories.shuffle(shuffle_buffer, seed=seed)
 
-    if seed is None:
-
-        def to_window(traj):
+    def to_window(index, traj):
+        if seed is None:
             start = tf.random.uniform([], 0, traj["num_steps"], dtype=tf.int32)
             return make_window(traj, length, start, packed, num_codebooks)
-
-        return trajectories.map(to_window, num_parallel_calls=tf.data.AUTOTUNE)
-
-    def to_seeded_window(index, traj):
         # Stateless draws keyed by (seed, position in the stream): the start and the
         # padding actions do not depend on how the parallel map schedules.
         keys = tf.random.experimental.stateless_split(
@@ -239,7 +234,7 @@ def window_dataset(
         )
         return make_window(traj, length, start, packed, num_codebooks, key=keys[1])
 
-    return trajectories.enumerate().map(to_seeded_window, num_parallel_calls=tf.data.AUTOTUNE)
+    return trajectories.enumerate().map(to_window, num_parallel_calls=tf.data.AUTOTUNE)
 
 
 def window_signature(

@@ -49,16 +49,20 @@ def seconds_at_steps(rows: list[dict]) -> tuple[str, dict[int, float]]:
     return clock, seconds_at
 
 
+def seconds_at(seconds_by_step: dict[int, float], step: int) -> float:
+    """Training seconds at the last logged step <= ``step`` (0 before the first)."""
+    logged = [k for k in seconds_by_step if k <= step]
+    return seconds_by_step[max(logged)] if logged else 0.0
+
+
 def curve(rows: list[dict], metric: str) -> dict:
     """{"steps": [...], "seconds": [...], "values": [...], "clock": ...} of ``metric``."""
-    clock, seconds_at = seconds_at_steps(rows)
+    clock, by_step = seconds_at_steps(rows)
     steps, seconds, values = [], [], []
     for r in rows:
         if metric in r:
-            s = r["step"]
-            known = [k for k in seconds_at if k <= s]
-            steps.append(s)
-            seconds.append(seconds_at[max(known)] if known else 0.0)
+            steps.append(r["step"])
+            seconds.append(seconds_at(by_step, r["step"]))
             values.append(float(r[metric]))
     return {"steps": steps, "seconds": seconds, "values": values, "clock": clock}
 

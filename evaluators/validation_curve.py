@@ -35,6 +35,7 @@ import os
 
 import numpy as np
 
+from actors.agents.model_bundle import ModelBundle
 from evaluators import model_report, training_curves
 from learners.common.checkpointing import write_json
 
@@ -75,14 +76,10 @@ def training_seconds(workdir: str, steps: list[int]) -> tuple[str, list[tuple[fl
             else:
                 out.append((float(np.interp(s, xs, ys)), True))
         return f"budget ({budget.get('clock', '?')})", out
-    clock, seconds_at = training_curves.seconds_at_steps(training_curves.read_metrics(workdir))
-    if not seconds_at:
+    clock, by_step = training_curves.seconds_at_steps(training_curves.read_metrics(workdir))
+    if not by_step:
         raise ValueError(f"--run {workdir!r}: neither budget.json nor step rates in metrics.jsonl")
-    out = []
-    for s in steps:
-        logged = [k for k in seconds_at if k <= s]
-        out.append((seconds_at[max(logged)] if logged else 0.0, False))
-    return clock, out
+    return clock, [(training_curves.seconds_at(by_step, s), False) for s in steps]
 
 
 def score_run(
@@ -95,8 +92,6 @@ def score_run(
     batch_size: int = 256,
 ) -> dict:
     """{clock, points} of one run; each checkpoint's report cached in out_dir/reports."""
-    from actors.agents.model_bundle import ModelBundle
-
     steps = checkpoint_steps(workdir)
     clock, seconds = training_seconds(workdir, steps)
     report_dir = os.path.join(out_dir, "reports", name)

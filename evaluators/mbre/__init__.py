@@ -111,7 +111,8 @@ def evaluate(
     target: {mean, stderr}, final_per_episode: {cumulative, target}, episodes,
     sampled_frames, sample_seconds, frames_per_second, deterministic}}`` with curves
     as float lists over T = t0 .. t_max - 1 and each episode's values at
-    T = t_max - 1 in episode order (for paired comparisons of models). ``frames_per_second`` counts predicted frames
+    T = t_max - 1 in episode order (for paired comparisons of models).
+    ``frames_per_second`` counts predicted frames
     (k * (t_max - t0) per episode) over the time spent in ``sampler.sample``
     (None if that time rounds to 0).
     """
