@@ -23,8 +23,8 @@ Writes ``DIR/curves.json`` ({run: {clock, points: [{step, seconds, interpolated,
 root: {...}}]}}), ``DIR/validation_top1.png`` (root top-1 and top-5 among legal
 moves against training seconds; hollow markers where the seconds are interpolated;
 the ``--goal`` and ``--anchor`` lines on the top-1 panel) and each checkpoint's report under ``DIR/reports/<run>/<step>.json``.
-Reports already there are reused, so rerunning while training goes on scores only
-the new checkpoints.
+Reports already there are reused when they were scored on the same records, seed
+and window count, so rerunning while training goes on scores only the new checkpoints.
 """
 
 from __future__ import annotations
@@ -99,10 +99,14 @@ def score_run(
     points = []
     for step, (secs, interpolated) in zip(steps, seconds, strict=True):
         cached = os.path.join(report_dir, f"{step}.json")
+        report = None
         if os.path.exists(cached):
             with open(cached) as f:
                 report = json.load(f)
-        else:
+            settings = (report.get("records"), report.get("seed"), report.get("windows_requested"))
+            if settings != (records, seed, num_windows):
+                report = None  # scored on other windows: score again
+        if report is None:
             bundle = ModelBundle.load(os.path.join(workdir, "checkpoints", str(step)))
             if windows is None:
                 model_report.check_records(records, bundle.path)

@@ -85,6 +85,12 @@ def test_cached_reports_are_reused_and_unrecorded_steps_interpolated(two_checkpo
     again = _main(run, records, out)["mz"]
     assert again["points"][0]["root"]["policy_top1_legal"] == 0.123
     assert again["points"][1]["root"] == pytest.approx(first["points"][1]["root"])
+    # Other windows (another seed) are scored afresh, not read from the cache.
+    other = validation_curve.main(
+        ["--run", f"mz={run}", "--records", f"mz={records}", "--out", str(out)]
+        + ["--windows", "5", "--batch_size", "4", "--seed", "4"]
+    )["mz"]
+    assert other["points"][0]["root"]["policy_top1_legal"] != 0.123
 
 
 def test_bad_inputs_name_the_input(two_checkpoint_run, tmp_path):
