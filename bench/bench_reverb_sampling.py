@@ -1,20 +1,23 @@
-"""Where the Reverb path's CPU goes: raw sampling (no expansion) by tf.data pipeline shape.
+"""Where the Reverb path's CPU goes: sampling alone (no expansion), by client and item format.
 
   python bench/bench_reverb_sampling.py --records '/work/data/chess/single/train/*.tfrecord.gz' \
       [--windows 4096] [--batch 256] [--length 10] [--batches 300] [--rounds 4] \
       [--windows_per_item 32 64 128]
 
-For each G (windows per Reverb item) a fresh in-process server is filled with the
-same packed windows, then four ways of turning Reverb samples into packed numpy
-batches are timed in alternating rounds, by batches/s and by CPU milliseconds of
-the whole process per batch (server threads included: an in-process client reads
-the table directly, without gRPC):
+For each G (windows per Reverb item) fresh in-process servers are filled with the
+same packed windows (one table per item format, ``pipeline.replay.item_format``),
+then these ways of turning Reverb samples into packed numpy batches are timed in
+alternating rounds, by batches/s and by CPU milliseconds of the whole process per
+batch (server threads included: an in-process client reads the table directly,
+without gRPC):
 
-* ``current``: ``pipeline.replay.iterators.ReverbBatchIterator``'s tf.data graph
-  (map to data, batch items, map to merge, prefetch);
-* ``one_map``: batch first, one map that merges;
-* ``numpy_merge``: batch, prefetch, the merge as numpy reshapes;
-* ``numpy_merge_no_autotune``: the same with tf.data's autotuner off.
+* ``sampler`` / ``sampler_raw``: what ``ReverbBatchIterator`` does in each of its
+  sampler threads (Reverb's C++ sampler, ``item_format.decode_batch``), one
+  thread here, on the ``columns`` and the ``raw`` table;
+* tf.data graphs over the ``columns`` table (the iterator's path until session 8):
+  ``tf_data`` (map to data, batch items, map to merge, prefetch), ``one_map``
+  (batch first, one map that merges), ``numpy_merge`` (batch, prefetch, the merge
+  as numpy reshapes) and ``numpy_merge_no_autotune`` (the same, autotuner off).
 
 Prints one JSON line per G with the medians. The expansion to the learners' batch
 dict (``readers.unpack_windows``) is not included: it is the same on both paths.
@@ -34,7 +37,23 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 from bench.machine import describe  # noqa: E402
 
 
-def pipelines(address: str, table: str, batch: int, group: int) -> dict:
+def sampler_batches(address: str, table: str, batch: int, group: int):
+    """Packed batches as one ``ReverbBatchIterator`` sampler thread makes them."""
+    import reverb
+    from reverb import pybind
+
+    from pipeline.replay import item_format, tables
+
+    items = batch // group
+    columns = item_format.layout(tables.signature(address, table))
+    sampler = reverb.Client(address)._client.NewSampler(table, -1, max(4, 2 * items))
+    skip = pybind.Sampler.NUM_INFO_TENSORS
+    while True:
+        parts = [sampler.GetNextTrajectory()[skip:] for _ in range(items)]
+        yield item_format.decode_batch(parts, columns)
+
+
+def pipelines(address: str, table: str, batch: int, group: int, raw_address: str) -> dict:
     """name -> function returning an iterator of packed numpy batches [batch, ...]."""
     import reverb
     import tensorflow as tf
@@ -49,7 +68,7 @@ def pipelines(address: str, table: str, batch: int, group: int) -> dict:
     def merge(data):
         return {k: tf.reshape(v, [batch, *v.shape[2:]]) for k, v in data.items()}
 
-    def current():
+    def tf_data():
         ds = (
             base()
             .map(lambda s: s.data, num_parallel_calls=tf.data.AUTOTUNE)
@@ -73,7 +92,9 @@ def pipelines(address: str, table: str, batch: int, group: int) -> dict:
             yield {k: v.reshape(batch, *v.shape[2:]) for k, v in sample.data.items()}
 
     return {
-        "current": current,
+        "sampler": lambda: sampler_batches(address, table, batch, group),
+        "sampler_raw": lambda: sampler_batches(raw_address, table, batch, group),
+        "tf_data": tf_data,
         "one_map": one_map,
         "numpy_merge": numpy_merge,
         "numpy_merge_no_autotune": lambda: numpy_merge(autotune=False),
@@ -96,7 +117,10 @@ def main() -> None:
     window_bytes = sum(v[0].nbytes for v in windows.values())
     for group in args.windows_per_item:
         server, table, _ = reverb_fixture.fill_table(windows, group, args.length)
-        makers = pipelines(f"localhost:{server.port}", table, args.batch, group)
+        raw_server, _, _ = reverb_fixture.fill_table(windows, group, args.length, "raw")
+        makers = pipelines(
+            f"localhost:{server.port}", table, args.batch, group, f"localhost:{raw_server.port}"
+        )
         rates = {name: [] for name in makers}
         cpu_ms = {name: [] for name in makers}
         for _ in range(args.rounds):
@@ -112,6 +136,7 @@ def main() -> None:
                 cpu_ms[name].append(round((c1 - c0) / args.batches * 1e3, 3))
                 del it
         server.stop()
+        raw_server.stop()
         print(
             json.dumps(
                 {

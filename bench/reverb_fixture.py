@@ -26,7 +26,7 @@ def collect(records: str, length: int, count: int) -> dict:
     )
 
 
-def fill_table(windows: dict, group: int, length: int):
+def fill_table(windows: dict, group: int, length: int, item_format: str = "columns"):
     """An in-process server whose window table holds ``windows``, G = ``group`` per item.
 
     Returns ``(server, table name, windows inserted per second)``.
@@ -34,6 +34,7 @@ def fill_table(windows: dict, group: int, length: int):
     import reverb
 
     from configs import data
+    from pipeline.replay import item_format as formats
     from pipeline.replay import tables
 
     count = len(next(iter(windows.values())))
@@ -42,12 +43,15 @@ def fill_table(windows: dict, group: int, length: int):
     config.replay.max_size = count
     config.replay.windows_per_item = group
     config.replay.rate_limiter.min_size_to_sample = 1
+    config.replay.item_format = item_format
     server = tables.start_server(config)
-    client = reverb.Client(f"localhost:{server.port}")
+    address = f"localhost:{server.port}"
+    client = reverb.Client(address)
+    signature = tables.signature(address, config.replay.table)
     start = time.perf_counter()
     with client.trajectory_writer(num_keep_alive_refs=1) as writer:
         for i in range(0, count - group + 1, group):
-            step = {k: v[i : i + group] for k, v in windows.items()}
+            step = formats.encode_item({k: v[i : i + group] for k, v in windows.items()}, signature)
             writer.append(step)
             writer.create_item(config.replay.table, 1.0, {k: writer.history[k][-1] for k in step})
             if (i // group) % 32 == 31:

@@ -62,6 +62,9 @@ def get_config() -> ml_collections.ConfigDict:
             },
             "num_feeders": 2,
             "windows_per_item": 32,  # G windows per Reverb item (batch size % G == 0)
+            # columns: Reverb-compressed (~1.1 KB per window); raw: uncompressed bytes
+            # (~8 KB per window, about half the sampling CPU; pipeline.replay.item_format)
+            "item_format": "columns",
         }
     )
 

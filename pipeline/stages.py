@@ -34,6 +34,7 @@ def _replay_nodes(
             "rate_limiter": {"min_size_to_sample": config.replay_min_size},
             "max_size": config.replay_max_size,
             "windows_per_item": config.windows_per_item,
+            "item_format": config.get("replay_item_format", "columns"),
         },
     }
     nodes = [

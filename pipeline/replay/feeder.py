@@ -35,10 +35,11 @@ def feed_windows(
     Each item holds G windows, G taken from the table's signature; windows carry
     ``codes`` when the signature has them (records from the labelling job).
     """
-    from pipeline.replay import tables
+    from pipeline.replay import item_format, tables
 
     stop = stop or threading.Event()
     client = reverb.Client(server_address)
+    signature = tables.signature(server_address, table)
     group = tables.windows_per_item(server_address, table)
     num_codebooks = tables.num_codebooks(server_address, table)
     dataset = readers.window_dataset(
@@ -51,11 +52,12 @@ def feed_windows(
     ).batch(group, drop_remainder=True)
     inserted = 0
     with client.trajectory_writer(num_keep_alive_refs=1) as writer:
-        for window in dataset.as_numpy_iterator():
+        for windows in dataset.as_numpy_iterator():
             if stop.is_set() or (max_items is not None and inserted >= max_items):
                 break
-            writer.append(window)
-            writer.create_item(table, 1.0, {k: writer.history[k][-1] for k in window})
+            step = item_format.encode_item(windows, signature)
+            writer.append(step)
+            writer.create_item(table, 1.0, {k: writer.history[k][-1] for k in step})
             inserted += 1
             if inserted % _FLUSH_EVERY == 0:
                 while not stop.is_set():

@@ -116,6 +116,12 @@ class ReverbBatchIterator(BatchIterator):
 
     The table's items hold G windows each (its signature says G); a batch is
     ``batch_size // G`` items, so ``batch_size`` must be a multiple of G.
+
+    ``sampler_threads`` threads each hold one Reverb sampler (Reverb's C++
+    client, no tf.data graph) with ``max_in_flight_samples_per_worker`` items in
+    flight, and assemble packed batches; the prefetch thread expands them.
+    The sampler does its work outside the GIL, so the threads overlap with each
+    other and with the expansion (BENCHMARKS.md, "Chess data pipeline").
     """
 
     def __init__(
@@ -125,43 +131,76 @@ class ReverbBatchIterator(BatchIterator):
         batch_size: int,
         prefetch: int = 4,
         max_in_flight_samples_per_worker: int | None = None,
-        num_workers_per_iterator: int = -1,
+        sampler_threads: int = 2,
     ):
         super().__init__(prefetch)
+        if sampler_threads < 1:
+            raise ValueError(f"sampler_threads must be >= 1, got {sampler_threads}")
         self._address = server_address
         self._table = table
         self._batch_size = batch_size
         self._in_flight = max_in_flight_samples_per_worker
-        self._num_workers = num_workers_per_iterator
-        self._tf_prefetch = prefetch
+        self._sampler_threads = sampler_threads
+        self._packed: queue.Queue = queue.Queue(maxsize=max(1, prefetch))
+        self._sampler_errors: list[BaseException] = []
 
     def _produce(self):
         import reverb
-        import tensorflow as tf
 
-        from pipeline.replay import tables
+        from pipeline.replay import item_format, tables
 
-        group = tables.windows_per_item(self._address, self._table)
+        client = reverb.Client(self._address)
+        signature = tables.signature(self._address, self._table)
+        columns = item_format.layout(signature)
+        group = item_format.item_shape(signature, "observation")[0]
         if self._batch_size % group:
             raise ValueError(f"batch_size {self._batch_size} is not a multiple of G={group}")
         items = self._batch_size // group
+        in_flight = self._in_flight or max(4, 2 * items)
+        for index in range(self._sampler_threads):
+            threading.Thread(
+                target=self._sample_batches,
+                args=(client, columns, items, in_flight),
+                daemon=True,
+                name=f"reverb-sampler-{index}",
+            ).start()
+        while not self._closed.is_set():
+            try:
+                packed = self._packed.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if packed is _END:
+                raise RuntimeError("Reverb sampling failed") from self._sampler_errors[0]
+            yield packed
 
-        def merge(data):
-            return {k: tf.reshape(v, [self._batch_size, *v.shape[2:]]) for k, v in data.items()}
+    def _sample_batches(self, client, columns: tuple, items: int, in_flight: int) -> None:
+        """One sampler thread: packed batches of ``items`` items into ``self._packed``."""
+        from reverb import pybind
 
-        dataset = reverb.TrajectoryDataset.from_table_signature(
-            self._address,
-            self._table,
-            max_in_flight_samples_per_worker=self._in_flight or max(4, 2 * items),
-            num_workers_per_iterator=self._num_workers,
-        )
-        dataset = (
-            dataset.map(lambda sample: sample.data, num_parallel_calls=tf.data.AUTOTUNE)
-            .batch(items, drop_remainder=True)
-            .map(merge, num_parallel_calls=tf.data.AUTOTUNE)
-            .prefetch(self._tf_prefetch)
-        )
-        yield from dataset.as_numpy_iterator()
+        from pipeline.replay import item_format
+
+        try:
+            # Client.sample() would open a sampler per call with one item in flight;
+            # the pybind sampler is the one it wraps (reverb 0.14, its last release).
+            sampler = client._client.NewSampler(self._table, -1, in_flight)
+            skip = pybind.Sampler.NUM_INFO_TENSORS  # key, probability, ... before the data
+            while not self._closed.is_set():
+                parts = [sampler.GetNextTrajectory()[skip:] for _ in range(items)]
+                if len(parts[0]) != len(columns):
+                    raise ValueError(
+                        f"table {self._table!r} items have {len(parts[0])} columns, "
+                        f"its signature names {[c.key for c in columns]}"
+                    )
+                packed = item_format.decode_batch(parts, columns)
+                while not self._closed.is_set():
+                    try:
+                        self._packed.put(packed, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+        except BaseException as e:  # noqa: BLE001 - re-raised by _produce
+            self._sampler_errors.append(e)
+            self._packed.put(_END)
 
 
 def collect_windows(dataset, count: int) -> dict:

@@ -8,7 +8,9 @@ Config fields (``config.replay``): ``table`` (name), ``max_size``,
 ``samples_per_insert``, ``error_buffer``; ``windows_per_item`` (G: each item
 holds G windows, shapes [G, L, ...]; sampling B/G items per batch cuts Reverb's
 per-item overhead, at the price of the G windows of an item always arriving
-together); plus ``config.windows.length``.
+together); ``item_format`` (``columns``: Reverb-compressed, the default; ``raw``:
+uncompressed bytes, ~7x the memory and about half the sampling CPU; see
+``item_format``); plus ``config.windows.length``.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from __future__ import annotations
 import reverb
 
 from beam_jobs import readers
+from pipeline.replay import item_format
 
 
 def make_selector(name: str, priority_exponent: float = 1.0):
@@ -57,25 +60,38 @@ def make_window_table(config) -> reverb.Table:
         max_size=replay.max_size,
         rate_limiter=make_rate_limiter(replay.rate_limiter),
         max_times_sampled=replay.get("max_times_sampled", 0),
-        signature=readers.window_signature(
-            config.windows.length,
-            packed=True,
-            group=replay.get("windows_per_item", 1),
-            num_codebooks=config.windows.get("num_codebooks", 0),
+        signature=item_format.table_signature(
+            readers.window_signature(
+                config.windows.length,
+                packed=True,
+                group=replay.get("windows_per_item", 1),
+                num_codebooks=config.windows.get("num_codebooks", 0),
+            ),
+            replay.get("item_format", "columns"),
         ),
     )
 
 
+def signature(server_address: str, table: str) -> dict:
+    """The signature of a running table; a clear error when the server lacks it."""
+    info = reverb.Client(server_address).server_info()
+    if table not in info:
+        raise ValueError(
+            f"table {table!r} is not on the Reverb server at {server_address}; "
+            f"it has {sorted(info)}"
+        )
+    return info[table].signature
+
+
 def windows_per_item(server_address: str, table: str) -> int:
     """G of a running window table, read from its signature."""
-    info = reverb.Client(server_address).server_info()[table]
-    return int(info.signature["observation"].shape[0])
+    return item_format.item_shape(signature(server_address, table), "observation")[0]
 
 
 def num_codebooks(server_address: str, table: str) -> int:
     """M of a running window table's ``codes`` (0 when its windows carry none)."""
-    signature = reverb.Client(server_address).server_info()[table].signature
-    return int(signature["codes"].shape[-1]) if "codes" in signature else 0
+    spec = signature(server_address, table)
+    return item_format.item_shape(spec, "codes")[-1] if "codes" in spec else 0
 
 
 def start_server(config, port: int | None = None) -> reverb.Server:

@@ -3,7 +3,7 @@ import pytest
 
 from beam_jobs import readers, schema
 from configs import data
-from pipeline.replay import feeder, iterators, tables
+from pipeline.replay import feeder, item_format, iterators, tables
 
 SHAPES = {
     "observation": ((8, 10, 72), np.int32),
@@ -33,7 +33,9 @@ def config():
     return cfg
 
 
-def test_reverb_and_in_memory_iterators_share_the_interface(single_dataset, config):
+@pytest.mark.parametrize("fmt", item_format.FORMATS)
+def test_reverb_and_in_memory_iterators_share_the_interface(single_dataset, config, fmt):
+    config.replay.item_format = fmt
     out, _ = single_dataset
     pattern = schema.shard_pattern(str(out), "train")
     server = tables.start_server(config)
