@@ -12,8 +12,9 @@ batch (server threads included: an in-process client reads the table directly,
 without gRPC):
 
 * ``sampler`` / ``sampler_raw``: what ``ReverbBatchIterator`` does in each of its
-  sampler threads (Reverb's C++ sampler, ``item_format.decode_batch``), one
-  thread here, on the ``columns`` and the ``raw`` table;
+  sampler threads before the expansion (Reverb's C++ sampler,
+  ``item_format.decode_batch``), one thread here, on the ``columns`` and the
+  ``raw`` table;
 * tf.data graphs over the ``columns`` table (the iterator's path until session 8):
   ``tf_data`` (map to data, batch items, map to merge, prefetch), ``one_map``
   (batch first, one map that merges), ``numpy_merge`` (batch, prefetch, the merge

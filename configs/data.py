@@ -62,11 +62,15 @@ def get_config() -> ml_collections.ConfigDict:
             },
             "num_feeders": 2,
             "windows_per_item": 32,  # G windows per Reverb item (batch size % G == 0)
-            # columns: Reverb-compressed (~1.1 KB per window); raw: uncompressed bytes
-            # (~8 KB per window, about half the sampling CPU; pipeline.replay.item_format)
+            # columns: Reverb-compressed (~3 KB per window); raw: uncompressed bytes
+            # (~7-12 KB per window, cheaper sampling; pipeline.replay.item_format)
             "item_format": "columns",
         }
     )
 
-    config.batches = ml_collections.ConfigDict({"batch_size": 256, "prefetch": 4})
+    config.batches = ml_collections.ConfigDict(
+        # sampler_threads: Reverb samplers of a learner's iterator, each also expanding
+        # its batches (about one per core the learner host can spare)
+        {"batch_size": 256, "prefetch": 4, "sampler_threads": 2}
+    )
     return config

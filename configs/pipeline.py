@@ -25,7 +25,7 @@ def get_config(arg: str = "cpu_small") -> ml_collections.ConfigDict:
     c.replay_max_size = 50_000 if small else 2_000_000
     c.replay_checkpoint_every_s = 120.0
     c.windows_per_item = 32  # windows per Reverb item (batch sizes must be multiples)
-    c.replay_item_format = "columns"  # or "raw": ~7x the memory, ~half the sampling CPU
+    c.replay_item_format = "columns"  # or "raw": ~3-4x the memory, cheaper sampling
     c.state_vqvae = ml_collections.ConfigDict(
         dict(
             variant="cpu_small" if small else "paper",

@@ -133,6 +133,7 @@ def reverb_iterator(ctx, replay: str, batch_size: int, data: dict | None = None)
         config.replay.table,
         batch_size,
         prefetch=config.batches.prefetch,
+        sampler_threads=config.batches.get("sampler_threads", 2),
     )
 
 

@@ -4,14 +4,14 @@ An item holds G packed windows (``beam_jobs.readers.window_signature(group=G)``:
 per key an array [G, L, ...]). ``config.replay.item_format`` picks how:
 
 * ``columns`` (default): one tensor per key. Reverb compresses every chunk
-  (snappy): ~1.1 KB of server memory per chess window, and sampling pays the
-  decompression (~1.1-1.3 ms of CPU per batch of 256 windows on this project's
-  2-core machine).
+  (snappy): ~2.5-3.5 KB of server memory per chess window (resident-set
+  growth), and sampling pays the decompression (~0.8 ms of CPU per batch of
+  256 windows on this project's 2-core machine).
 * ``raw``: one byte string per key holding the same array in C order. Reverb
-  stores strings uncompressed: ~8 KB per window (about what the in-memory
-  iterator holds, 6.7 KB), and sampling costs about half (BENCHMARKS.md,
-  "Chess data pipeline"). For learners that need more batches per second
-  than the compressed table gives and have the memory.
+  stores strings uncompressed: ~7-12 KB per window (the packed window is
+  6.7 KB), and Reverb's own sampling work drops to about a third
+  (BENCHMARKS.md, "Chess data pipeline"). For learners that need more
+  batches per second than the compressed table gives and have the memory.
 
 A raw column's dtype and item shape live in its ``TensorSpec`` name,
 ``raw:<dtype>:<d0,d1,...>``, so a sampler needs nothing but the server's

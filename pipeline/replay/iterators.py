@@ -15,7 +15,7 @@ policy_mask    float32  [B, L]       1 real action, 0 padding after the game end
 
 The arrays can go to JAX with ``jax.device_put``. Items are stored packed
 (legal masks as bits, observations uint8) and expanded by ``finalize_batch`` on
-the prefetch thread, so the consumer only dequeues. (Expanding the bits inside
+the producer threads, so the consumer only dequeues. (Expanding the bits inside
 tf.data instead was 5x slower.)
 """
 
@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import queue
 import threading
-from collections.abc import Iterator
 
 import numpy as np
 
@@ -39,40 +38,55 @@ def finalize_batch(packed: dict) -> dict:
 
 
 class BatchIterator:
-    """Runs ``self._produce()`` (an iterator of packed batches) on a prefetch thread."""
+    """Yields finished batches that ``producers`` background threads put in a queue.
+
+    Subclasses implement ``_producer_targets()``: one callable per thread, each
+    looping until ``self._closed`` is set and handing batches to ``self._put``.
+    The first producer error ends the iteration: ``__next__`` raises it (as the
+    cause of a RuntimeError) and the other producers stop.
+    """
 
     def __init__(self, prefetch: int = 4):
         self._queue: queue.Queue = queue.Queue(maxsize=max(1, prefetch))
         self._closed = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._threads: list[threading.Thread] | None = None
         self._error: BaseException | None = None
 
-    def _produce(self) -> Iterator[dict]:
+    def _producer_targets(self) -> list:
         raise NotImplementedError
 
-    def _run(self) -> None:
+    def _put(self, batch: dict) -> bool:
+        """Enqueues ``batch``, waiting while the queue is full; False once closed."""
+        while not self._closed.is_set():
+            try:
+                self._queue.put(batch, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _guarded(self, target) -> None:
         try:
-            for packed in self._produce():
-                batch = finalize_batch(packed)
-                while not self._closed.is_set():
-                    try:
-                        self._queue.put(batch, timeout=0.1)
-                        break
-                    except queue.Full:
-                        continue
-                if self._closed.is_set():
-                    return
+            target()
         except BaseException as e:  # noqa: BLE001 - re-raised in __next__
-            self._error = e
-        self._queue.put(_END)
+            if self._error is None:
+                self._error = e
+            self._closed.set()
+            self._queue.put(_END)  # the consumer drains what is queued, then sees the error
 
     def __iter__(self):
         return self
 
     def __next__(self) -> dict:
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._run, daemon=True, name="batch-prefetch")
-            self._thread.start()
+        if self._threads is None:
+            self._threads = [
+                threading.Thread(
+                    target=self._guarded, args=(target,), daemon=True, name=f"batches-{index}"
+                )
+                for index, target in enumerate(self._producer_targets())
+            ]
+            for thread in self._threads:
+                thread.start()
         item = self._queue.get()
         if item is _END:
             self._queue.put(_END)
@@ -96,6 +110,8 @@ class InMemoryBatchIterator(BatchIterator):
 
     ``windows``: dict key -> array [N, ...] as produced by
     ``beam_jobs.readers.window_dataset(..., packed=True)``; see ``collect_windows``.
+    One prefetch thread gathers and expands the batches (the reference the
+    Reverb path is benchmarked against).
     """
 
     def __init__(self, windows: dict, batch_size: int, seed: int = 0, prefetch: int = 4):
@@ -105,10 +121,14 @@ class InMemoryBatchIterator(BatchIterator):
         self._batch_size = batch_size
         self._rng = np.random.default_rng(seed)
 
-    def _produce(self):
+    def _producer_targets(self) -> list:
+        return [self._gather_batches]
+
+    def _gather_batches(self) -> None:
         while not self._closed.is_set():
             idx = np.sort(self._rng.integers(0, self._size, self._batch_size))
-            yield {k: v[idx] for k, v in self._windows.items()}
+            if not self._put(finalize_batch({k: v[idx] for k, v in self._windows.items()})):
+                return
 
 
 class ReverbBatchIterator(BatchIterator):
@@ -119,9 +139,9 @@ class ReverbBatchIterator(BatchIterator):
 
     ``sampler_threads`` threads each hold one Reverb sampler (Reverb's C++
     client, no tf.data graph) with ``max_in_flight_samples_per_worker`` items in
-    flight, and assemble packed batches; the prefetch thread expands them.
-    The sampler does its work outside the GIL, so the threads overlap with each
-    other and with the expansion (BENCHMARKS.md, "Chess data pipeline").
+    flight, and each turns its samples into finished batches (decode, expand).
+    Sampling and the bit expansion run outside the GIL, so the threads use the
+    cores side by side (BENCHMARKS.md, "Chess data pipeline").
     """
 
     def __init__(
@@ -141,10 +161,8 @@ class ReverbBatchIterator(BatchIterator):
         self._batch_size = batch_size
         self._in_flight = max_in_flight_samples_per_worker
         self._sampler_threads = sampler_threads
-        self._packed: queue.Queue = queue.Queue(maxsize=max(1, prefetch))
-        self._sampler_errors: list[BaseException] = []
 
-    def _produce(self):
+    def _producer_targets(self) -> list:
         import reverb
 
         from pipeline.replay import item_format, tables
@@ -157,50 +175,31 @@ class ReverbBatchIterator(BatchIterator):
             raise ValueError(f"batch_size {self._batch_size} is not a multiple of G={group}")
         items = self._batch_size // group
         in_flight = self._in_flight or max(4, 2 * items)
-        for index in range(self._sampler_threads):
-            threading.Thread(
-                target=self._sample_batches,
-                args=(client, columns, items, in_flight),
-                daemon=True,
-                name=f"reverb-sampler-{index}",
-            ).start()
-        while not self._closed.is_set():
-            try:
-                packed = self._packed.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            if packed is _END:
-                raise RuntimeError("Reverb sampling failed") from self._sampler_errors[0]
-            yield packed
+
+        def target():
+            self._sample_batches(client, columns, items, in_flight)
+
+        return [target] * self._sampler_threads
 
     def _sample_batches(self, client, columns: tuple, items: int, in_flight: int) -> None:
-        """One sampler thread: packed batches of ``items`` items into ``self._packed``."""
+        """One sampler thread: finished batches of ``items`` items into the queue."""
         from reverb import pybind
 
         from pipeline.replay import item_format
 
-        try:
-            # Client.sample() would open a sampler per call with one item in flight;
-            # the pybind sampler is the one it wraps (reverb 0.14, its last release).
-            sampler = client._client.NewSampler(self._table, -1, in_flight)
-            skip = pybind.Sampler.NUM_INFO_TENSORS  # key, probability, ... before the data
-            while not self._closed.is_set():
-                parts = [sampler.GetNextTrajectory()[skip:] for _ in range(items)]
-                if len(parts[0]) != len(columns):
-                    raise ValueError(
-                        f"table {self._table!r} items have {len(parts[0])} columns, "
-                        f"its signature names {[c.key for c in columns]}"
-                    )
-                packed = item_format.decode_batch(parts, columns)
-                while not self._closed.is_set():
-                    try:
-                        self._packed.put(packed, timeout=0.1)
-                        break
-                    except queue.Full:
-                        continue
-        except BaseException as e:  # noqa: BLE001 - re-raised by _produce
-            self._sampler_errors.append(e)
-            self._packed.put(_END)
+        # Client.sample() would open a sampler per call with one item in flight;
+        # the pybind sampler is the one it wraps (reverb 0.14, its last release).
+        sampler = client._client.NewSampler(self._table, -1, in_flight)
+        skip = pybind.Sampler.NUM_INFO_TENSORS  # key, probability, ... before the data
+        while not self._closed.is_set():
+            parts = [sampler.GetNextTrajectory()[skip:] for _ in range(items)]
+            if len(parts[0]) != len(columns):
+                raise ValueError(
+                    f"table {self._table!r} items have {len(parts[0])} columns, "
+                    f"its signature names {[c.key for c in columns]}"
+                )
+            if not self._put(finalize_batch(item_format.decode_batch(parts, columns))):
+                return
 
 
 def collect_windows(dataset, count: int) -> dict:

@@ -9,7 +9,7 @@ Config fields (``config.replay``): ``table`` (name), ``max_size``,
 holds G windows, shapes [G, L, ...]; sampling B/G items per batch cuts Reverb's
 per-item overhead, at the price of the G windows of an item always arriving
 together); ``item_format`` (``columns``: Reverb-compressed, the default; ``raw``:
-uncompressed bytes, ~7x the memory and about half the sampling CPU; see
+uncompressed bytes, ~3-4x the memory and about a third of Reverb's sampling CPU; see
 ``item_format``); plus ``config.windows.length``.
 """
 

@@ -117,8 +117,7 @@ def test_missing_table_is_named():
         with pytest.raises(ValueError, match="'nope' is not on the Reverb server"):
             tables.windows_per_item(f"localhost:{server.port}", "nope")
         it = iterators.ReverbBatchIterator(f"localhost:{server.port}", "nope", batch_size=8)
-        with pytest.raises(RuntimeError, match="batch producer failed") as info:
+        with pytest.raises(ValueError, match="'nope' is not on the Reverb server"):
             next(it)
-        assert "'nope'" in str(info.value.__cause__)
     finally:
         server.stop()
