@@ -9,12 +9,15 @@ depend on the weights) on real chess positions (seeded random games).
   ``mctx.stochastic_muzero_policy`` (dense K**M = 4096 joint chance outcomes, as
   mctx needs), same network and budget, plus the network alone (the recurrent
   calls the search made, on the same batch, without a search) and the share of
-  time outside the network.
+  time outside the network. Every executable (both searches and the network
+  alone) is compiled for the XLA:CPU runtime ``actors.mcts.xla_runtime`` picks
+  for the search's B, as the agents do; ``--cpu-runtime default|legacy`` forces one.
 * Acting: moves/s of the MCTS agent playing G games at once
   (``actors.batched_acting``) against one game at a time.
 
     python bench/bench_mcts_model.py [--batch 1 16 64] [--sims 100 800] [--skip-mctx]
         [--mctx-max-work 6400] [--acting-games 16] [--acting-sims 50]
+        [--cpu-runtime auto|default|legacy]
 """
 
 from __future__ import annotations
@@ -71,11 +74,12 @@ def positions(batch: int, seed: int = 0):
     return boards, obs, legal
 
 
-def network_alone_fn(fns, key, size: int, nd: int, nc: int):
-    """Jitted ``(params, root_embedding) -> scalar``: ``nd`` decision then ``nc`` chance
-    calls on ``size`` rows, the work a search's call plan asks of the network."""
+def network_alone_fn(fns, key, size: int, nd: int, nc: int, runtime: str):
+    """Compiled ``(params, root_embedding) -> scalar`` on XLA runtime ``runtime``: ``nd``
+    decision then ``nc`` chance calls on ``size`` rows, the work a search's call plan
+    asks of the network."""
+    from actors.mcts import xla_runtime
 
-    @jax.jit
     def network_alone(params, state):
         emb = fns.root_embedding(state[:size])
 
@@ -96,18 +100,19 @@ def network_alone_fn(fns, key, size: int, nd: int, nc: int):
         carry = jax.lax.fori_loop(0, nc, ch, carry)
         return carry[1]
 
-    return network_alone
+    return xla_runtime.BatchJit(network_alone, batch_of=lambda *_: size, runtime=runtime)
 
 
-def search_fn(fns, sims: int, policy=None, **extra):
-    """jitted ``(params, key, prior, value, root state, invalid) -> policy output`` of
+def search_fn(fns, sims: int, policy=None, runtime: str | None = None, **extra):
+    """Compiled ``(params, key, prior, value, root state, invalid) -> policy output`` of
     ``policy`` (default ``actors.mcts.stochastic_muzero_policy``; or mctx's) over the
-    bundle's stochastic fns ``fns`` with ``sims`` simulations and ``extra`` options."""
+    bundle's stochastic fns ``fns`` with ``sims`` simulations and ``extra`` options, on
+    XLA runtime ``runtime`` (None: ``actors.mcts.xla_runtime``'s choice for B)."""
     from actors import mcts
+    from actors.mcts import xla_runtime
 
     policy = policy or mcts.stochastic_muzero_policy
 
-    @jax.jit
     def run(params, key, prior, value, state, invalid):
         r = mcts.RootFnOutput(prior_logits=prior, value=value, embedding=fns.root_embedding(state))
         if policy is not mcts.stochastic_muzero_policy:
@@ -125,11 +130,14 @@ def search_fn(fns, sims: int, policy=None, **extra):
             **extra,
         )
 
-    return run
+    return xla_runtime.BatchJit(run, batch_of=lambda *args: args[-1].shape[0], runtime=runtime)
 
 
-def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work):
+def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work, runtime=None):
     from actors import mcts
+    from actors.mcts import xla_runtime
+
+    runtime = runtime or xla_runtime.runtime_for(batch, jax.default_backend())
 
     _, obs, legal = positions(batch)
     root = bundle.root(obs)
@@ -149,7 +157,7 @@ def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work):
             policy = mcts.stochastic_muzero_policy
             extra = {"chance_mode": "neutral", "dirichlet_fraction": 0.0}
 
-        run = search_fn(fns, sims, policy, **extra)
+        run = search_fn(fns, sims, policy, runtime, **extra)
 
         args = (bundle.params, key, root.prior_logits, root.value, root.embedding, invalid)
         out = jax.block_until_ready(run(*args))  # compile; the call plan comes from this run
@@ -167,7 +175,7 @@ def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work):
                 for size, d, c in zip(hist["sizes"], hist["decision"], hist["chance"], strict=True)
                 if size > 0 and (d or c)
             ]
-        alone = [network_alone_fn(fns, key, size, nd, nc) for size, nd, nc in plan]
+        alone = [network_alone_fn(fns, key, size, nd, nc, runtime) for size, nd, nc in plan]
         for fn in alone:  # compile
             jax.block_until_ready(fn(bundle.params, root.embedding))
         walls, nets = [], []
@@ -196,6 +204,7 @@ def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work):
                 "decision_calls": n_dec,
                 "chance_calls": n_ch,
                 "chance_outcomes": None if name == "mctx" else top_k,
+                "xla_runtime": runtime,
             }
         )
         print(json.dumps(rows[-1]), flush=True)
@@ -248,6 +257,12 @@ def main(argv=None):
     p.add_argument("--acting-sims", type=int, default=50)
     p.add_argument("--acting-plies", type=int, default=40)
     p.add_argument("--skip-acting", action="store_true")
+    p.add_argument(
+        "--cpu-runtime",
+        choices=["auto", "default", "legacy"],
+        default="auto",
+        help="XLA:CPU runtime of every executable (auto: actors.mcts.xla_runtime's choice)",
+    )
     args = p.parse_args(argv)
     bundle, source = load_bundle(args.checkpoint)
     print(json.dumps({"machine": describe(), "jax": jax.__version__, "model": source}))
@@ -262,6 +277,7 @@ def main(argv=None):
                 args.repeats,
                 not args.skip_mctx,
                 args.mctx_max_work,
+                None if args.cpu_runtime == "auto" else args.cpu_runtime,
             )
     if not args.skip_acting:
         if not os.path.exists(args.checkpoint):

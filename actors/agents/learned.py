@@ -32,6 +32,7 @@ import numpy as np
 from actors import mcts
 from actors.agents.base import BaseAgent, SearchLimit
 from actors.agents.model_bundle import DEFAULT_CHANCE_TOP_K, ModelBundle
+from actors.mcts import xla_runtime
 from envs.chess import actions as chess_actions
 from envs.chess import observation as chess_obs
 
@@ -174,7 +175,9 @@ class MCTSAgent(_LearnedAgent):
                 root_slots=root_slots,
             )
 
-        self._search = jax.jit(search)
+        # One executable per padded batch size, on the XLA:CPU runtime that is
+        # faster for it (actors.mcts.xla_runtime).
+        self._search = xla_runtime.BatchJit(search, batch_of=lambda *args: args[-1].shape[0])
 
     def new_game(self) -> None:
         self._moves_played = 0
