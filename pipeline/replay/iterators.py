@@ -51,6 +51,7 @@ class BatchIterator:
         self._closed = threading.Event()
         self._threads: list[threading.Thread] | None = None
         self._error: BaseException | None = None
+        self._ended = False
 
     def _producer_targets(self) -> list:
         raise NotImplementedError
@@ -77,7 +78,15 @@ class BatchIterator:
     def __iter__(self):
         return self
 
+    def _raise_end(self):
+        self._ended = True
+        if self._error is not None:
+            raise RuntimeError("batch producer failed") from self._error
+        raise StopIteration
+
     def __next__(self) -> dict:
+        if self._ended:
+            self._raise_end()
         if self._threads is None:
             self._threads = [
                 threading.Thread(
@@ -89,10 +98,7 @@ class BatchIterator:
                 thread.start()
         item = self._queue.get()
         if item is _END:
-            self._queue.put(_END)
-            if self._error is not None:
-                raise RuntimeError("batch producer failed") from self._error
-            raise StopIteration
+            self._raise_end()
         return item
 
     def close(self) -> None:
