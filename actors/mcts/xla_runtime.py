@@ -3,8 +3,8 @@
 jax 0.4.34's XLA:CPU runs a program op by op on its "thunk" runtime by default;
 the older runtime (``xla_cpu_use_thunk_runtime=False``) compiles the program into
 one function. On the same search and network (BENCHMARKS.md, "MCTS search",
-session 9) the older one is 1.2-1.34x faster at B >= 8 roots and 0.6-0.8x at
-B <= 2, with the same actions. :func:`jit_by_batch` picks per batch size, for
+session 9) the older one is 1.13-1.58x faster at B >= 8 roots and 0.6-0.8x at
+B <= 2, with the same actions. :class:`BatchJit` picks per batch size, for
 that executable only (an XLA compile option, not a process-wide flag). Other
 backends, and an XLA without the option, get a plain ``jax.jit`` compile.
 """

@@ -40,8 +40,8 @@ def feed_windows(
     stop = stop or threading.Event()
     client = reverb.Client(server_address)
     signature = tables.signature(server_address, table)
-    group = tables.windows_per_item(server_address, table)
-    num_codebooks = tables.num_codebooks(server_address, table)
+    group = item_format.windows_per_item(signature)
+    num_codebooks = item_format.num_codebooks(signature)
     dataset = readers.window_dataset(
         pattern,
         length,

@@ -89,6 +89,16 @@ def item_shape(signature: dict, key: str) -> tuple[int, ...]:
     raise KeyError(f"the table's items have no column {key!r}; they have {sorted(signature)}")
 
 
+def windows_per_item(signature: dict) -> int:
+    """G of a window table with ``signature``."""
+    return item_shape(signature, "observation")[0]
+
+
+def num_codebooks(signature: dict) -> int:
+    """M of the ``codes`` column (0 when the table's windows carry none)."""
+    return item_shape(signature, "codes")[-1] if "codes" in signature else 0
+
+
 def encode_item(windows: dict, signature: dict) -> dict:
     """G packed windows (key -> array [G, L, ...]) -> one writer step for ``signature``."""
     step = {}
@@ -115,9 +125,10 @@ def decode_batch(items: list[list[np.ndarray]], columns: tuple[Column, ...]) -> 
         if column.raw:
             blobs = [item[j].item() for item in items]
             size = int(np.prod(column.shape)) * column.dtype.itemsize
-            if any(len(blob) != size for blob in blobs):
+            wrong = [len(blob) for blob in blobs if len(blob) != size]
+            if wrong:
                 raise ValueError(
-                    f"raw column {column.key!r}: an item holds {len(blobs[0])} bytes, "
+                    f"raw column {column.key!r}: an item holds {wrong[0]} bytes, "
                     f"its layout {column.dtype.name}{list(column.shape)} needs {size}"
                 )
             parts = [np.frombuffer(b, column.dtype).reshape(column.shape) for b in blobs]

@@ -176,7 +176,7 @@ class ReverbBatchIterator(BatchIterator):
         client = reverb.Client(self._address)
         signature = tables.signature(self._address, self._table)
         columns = item_format.layout(signature)
-        group = item_format.item_shape(signature, "observation")[0]
+        group = item_format.windows_per_item(signature)
         if self._batch_size % group:
             raise ValueError(f"batch_size {self._batch_size} is not a multiple of G={group}")
         items = self._batch_size // group

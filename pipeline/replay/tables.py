@@ -85,13 +85,12 @@ def signature(server_address: str, table: str) -> dict:
 
 def windows_per_item(server_address: str, table: str) -> int:
     """G of a running window table, read from its signature."""
-    return item_format.item_shape(signature(server_address, table), "observation")[0]
+    return item_format.windows_per_item(signature(server_address, table))
 
 
 def num_codebooks(server_address: str, table: str) -> int:
     """M of a running window table's ``codes`` (0 when its windows carry none)."""
-    spec = signature(server_address, table)
-    return item_format.item_shape(spec, "codes")[-1] if "codes" in spec else 0
+    return item_format.num_codebooks(signature(server_address, table))
 
 
 def start_server(config, port: int | None = None) -> reverb.Server:
