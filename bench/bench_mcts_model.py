@@ -74,10 +74,21 @@ def positions(batch: int, seed: int = 0):
     return boards, obs, legal
 
 
+def _consume(acc, *trees):
+    """``acc`` plus one element of every leaf of ``trees``, behind an optimisation
+    barrier: a search uses every output of the recurrent functions (values,
+    rewards, priors, code candidates, the next embedding), so the reference must
+    compute all of them (XLA drops an unused output as dead code: a reference
+    that read only the values skipped the policy and code heads), but should not
+    add work of its own (summing every leaf adds a pass over each output)."""
+    leaves = jax.lax.optimization_barrier(jax.tree_util.tree_leaves(trees))
+    return acc + sum(x.reshape(-1)[0].astype(jnp.float32) for x in leaves)
+
+
 def network_alone_fn(fns, key, size: int, nd: int, nc: int, runtime: str):
     """Compiled ``(params, root_embedding) -> scalar`` on XLA runtime ``runtime``: ``nd``
     decision then ``nc`` chance calls on ``size`` rows, the work a search's call plan
-    asks of the network."""
+    asks of the network (every output computed, see :func:`_consume`)."""
     from actors.mcts import xla_runtime
 
     def network_alone(params, state):
@@ -87,14 +98,16 @@ def network_alone_fn(fns, key, size: int, nd: int, nc: int, runtime: str):
             e, acc = carry
             act = (jnp.arange(size) * 97 + i) % 4672
             o, after = fns.decision_fn(params, key, act, e)
+            acc = _consume(acc, o, after)
             e = jax.tree_util.tree_map(lambda a, b: a + 0 * b, e, after)
-            return e, acc + jnp.sum(o.afterstate_value)
+            return e, acc
 
         def ch(i, carry):
             e, acc = carry
             o, nxt = fns.chance_fn(params, key, jnp.zeros(size, jnp.int32) + i % 2, e)
+            acc = _consume(acc, o, nxt)
             e = jax.tree_util.tree_map(lambda a, b: a + 0 * b, e, nxt)
-            return e, acc + jnp.sum(o.value)
+            return e, acc
 
         carry = jax.lax.fori_loop(0, nd, dec, (emb, 0.0))
         carry = jax.lax.fori_loop(0, nc, ch, carry)

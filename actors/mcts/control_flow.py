@@ -2,7 +2,8 @@
 
 ``run_if(pred, fn, default)`` is ``jax.lax.cond(pred, fn, lambda: default)``
 written as a ``while_loop`` of zero or one trips, and ``switch`` is the same
-for ``jax.lax.switch``. The reason is speed, not semantics: XLA:CPU (jax
+for ``jax.lax.switch``; ``update_if`` and ``switch_update`` are the forms whose
+branches update a carry (e.g. a tree buffer written in place). The reason is speed, not semantics: XLA:CPU (jax
 0.4.34, thunk runtime) runs the convolutions and dots inside a ``cond`` branch
 without its intra-op (Eigen) thread pool, while a ``while`` body keeps it.
 Measured on 2 cores (``bench/bench_conditionals.py``, 100 chained calls of the
@@ -71,3 +72,39 @@ def switch(index, branches: Sequence[Callable[..., Any]], operands: tuple = ()):
     for i, branch in enumerate(branches[1:], start=1):
         out, operands = _run_if_threaded(index == i, branch, out, operands)
     return out
+
+
+def update_if(rows: int, pred, fn: Callable[..., Any], carry, operands: tuple = ()):
+    """``fn(carry, *operands)`` if the scalar bool ``pred`` holds, else ``carry``.
+
+    The carry is the loop state (``jax.lax.cond`` at most ``SMALL_BATCH`` rows,
+    as :func:`cond_by_rows`), so a large buffer in it is updated in place rather
+    than copied.
+    """
+    if rows <= SMALL_BATCH:
+        return jax.lax.cond(pred, fn, lambda c, *_: c, carry, *operands)
+    carry, _ = _update_if_threaded(pred, fn, carry, tuple(operands))
+    return carry
+
+
+def _update_if_threaded(pred, fn, carry, operands: tuple):
+    pred = jnp.asarray(pred, bool)
+
+    def body(state):
+        _, c, ops = state
+        return jnp.zeros((), bool), fn(c, *ops), ops
+
+    _, carry, operands = jax.lax.while_loop(lambda state: state[0], body, (pred, carry, operands))
+    return carry, operands
+
+
+def switch_update(index, branches: Sequence[Callable[..., Any]], carry, operands: tuple = ()):
+    """``branches[index](carry, *operands)`` (``index`` clamped to the valid range,
+    as ``jax.lax.switch``); every branch returns a carry of the same structure.
+    Exactly one branch runs; the carry rides in each branch's loop state (see
+    :func:`update_if`)."""
+    index = jnp.clip(jnp.asarray(index, jnp.int32), 0, len(branches) - 1)
+    operands = tuple(operands)
+    for i, branch in enumerate(branches):
+        carry, operands = _update_if_threaded(index == i, branch, carry, operands)
+    return carry

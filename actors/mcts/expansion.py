@@ -113,41 +113,78 @@ def bucket_sizes(batch: int, num_buckets: int) -> tuple[int, ...]:
     return tuple(sorted({-(-i * batch // num_buckets) for i in range(1, num_buckets + 1)}))
 
 
-def call_if_needed(needed, fn, params, key, action, embedding, num_buckets: int = 1):
-    """Evaluates ``fn`` only for the roots that need it.
+def _row_spec(buffer):
+    """ShapeDtypeStructs of one node's rows ``[B, ...]`` of a ``[B, N, ...]`` buffer pytree."""
+    return jax.tree_util.tree_map(
+        lambda x: jax.ShapeDtypeStruct((x.shape[0],) + tuple(x.shape[2:]), x.dtype), buffer
+    )
+
+
+def expand(needed, fn, params, key, action, parent, source, out_rows, num_buckets: int = 1):
+    """Evaluates ``fn`` for the roots that need it, reading its input embeddings
+    straight from the tree.
 
     Args:
       needed: ``[B]`` bool, roots whose leaf needs this function.
       fn: ``(params, key, action [M], embedding [M, ...]) -> NewNode`` for any ``M``.
       params, key: forwarded.
-      action: ``[B]`` int32; embedding: ``[B, ...]`` pytree.
+      action: ``[B]`` int32, the edge to expand.
+      parent: ``[B]`` int32, the node whose embedding is ``fn``'s input.
+      source: ``[B, N, ...]`` embedding buffer pytree holding row ``[b, parent[b]]``.
+      out_rows: ``[B, ...]`` pytree of ``fn``'s output embedding structure; row
+        ``b`` is overwritten with root ``b``'s new embedding where ``needed``
+        and kept elsewhere.
       num_buckets: with 1, ``fn`` runs on the whole batch whenever any root
         needs it. With ``k > 1`` the needing roots are gathered into the smallest
         sub-batch of size ``ceil(i * B / k)`` that holds them, so the network
         cost follows the number of roots that need the call (each size is
-        compiled once; :func:`actors.mcts.control_flow.switch` picks one at
-        run time).
+        compiled once; :func:`actors.mcts.control_flow.switch_update` picks one
+        at run time).
 
     Returns:
-      ``(NewNode, branch)``: the node fields with a leading ``[B]`` axis (rows
-      of roots that did not need the call hold zeros or other roots' values
-      and must be ignored) and ``branch`` ``[]`` int32, the index into
-      ``(0,) + bucket_sizes(B, num_buckets)`` of the batch size evaluated.
+      ``(NewNode, branch, out_rows)``: the node fields other than the embedding
+      (``embedding=None``) with a leading ``[B]`` axis (rows of roots that did
+      not need the call hold zeros or other roots' values and must be ignored);
+      ``branch`` ``[]`` int32, the index into ``(0,) + bucket_sizes(B,
+      num_buckets)`` of the batch size evaluated; and ``out_rows`` updated. Only
+      the rows a call needs move: inputs are gathered from ``source`` by (root,
+      parent) and outputs scattered into ``out_rows``, with no ``[B]``-row copy
+      of an embedding on the way.
     """
-    spec = jax.eval_shape(fn, params, key, action, embedding)
-
-    def _zeros(*_):
-        return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), spec)
-
     batch = needed.shape[0]
+    spec = jax.eval_shape(fn, params, key, action, _row_spec(source))
+    fields = jax.tree_util.tree_map(
+        lambda s: jnp.zeros(s.shape, s.dtype), spec.replace(embedding=None)
+    )
+
+    def _call(rows, size, carry, params, key, action, parent, needed, source, position):
+        """``fn`` on roots ``rows`` (``[size]``); fields back to ``[B]`` rows by ``position``."""
+        inputs = jax.tree_util.tree_map(lambda x: x[rows, parent[rows]], source)
+        out = fn(params, key, action[rows], inputs)
+        target = jnp.where(needed[rows], rows, batch)  # out of bounds: dropped
+        written = jax.tree_util.tree_map(
+            lambda buf, y: buf.at[target].set(y.astype(buf.dtype), mode="drop"),
+            carry[1],
+            out.embedding,
+        )
+        out = out.replace(embedding=None)
+        if position is not None:
+            back = jnp.minimum(position, size - 1)  # rows beyond the sub-batch: ignored
+            out = jax.tree_util.tree_map(lambda y: y[back], out)
+        return out, written
+
+    operands = (params, key, action, parent, needed, source)
     sizes = bucket_sizes(batch, num_buckets)
     if len(sizes) == 1:
-        operands = (params, key, action, embedding)
-        out = control_flow.cond_by_rows(batch, jnp.any(needed), fn, _zeros(), operands)
-        return out, jnp.any(needed).astype(jnp.int32)
+        every = jnp.arange(batch)
+        run = lambda c, *ops: _call(every, batch, c, *ops, None)  # noqa: E731
+        out, out_rows = control_flow.update_if(
+            batch, jnp.any(needed), run, (fields, out_rows), operands
+        )
+        return out, jnp.any(needed).astype(jnp.int32), out_rows
     count = jnp.sum(needed.astype(jnp.int32))
     order = jnp.argsort(~needed, stable=True)  # roots that need the call first
-    # Position of each root in ``order`` (a stable partition), so results come
+    # Position of each root in ``order`` (a stable partition), so the fields come
     # back by a gather: XLA:CPU lowers a row scatter to a loop of tiny ops.
     position = jnp.where(
         needed,
@@ -156,19 +193,23 @@ def call_if_needed(needed, fn, params, key, action, embedding, num_buckets: int 
     )
 
     def _sub_batch(size):
-        def run(params, key, action, embedding, order, position):
-            idx = order[:size]
-            take = lambda x: x[idx]  # noqa: E731
-            out = fn(params, key, action[idx], jax.tree_util.tree_map(take, embedding))
-            back = jnp.minimum(position, size - 1)  # rows beyond the sub-batch: ignored
-            return jax.tree_util.tree_map(lambda y: y[back], out)
+        def run(carry, *ops):
+            *ops, order, position = ops
+            return _call(order[:size], size, carry, *ops, position)
 
         return run
 
+    def _nothing(carry, *_):
+        return carry
+
     branch = jnp.where(count == 0, 0, 1 + jnp.searchsorted(jnp.asarray(sizes), count))
-    operands = (params, key, action, embedding, order, position)
-    out = control_flow.switch(branch, [_zeros] + [_sub_batch(m) for m in sizes], operands)
-    return out, branch
+    out, out_rows = control_flow.switch_update(
+        branch,
+        [_nothing] + [_sub_batch(m) for m in sizes],
+        (fields, out_rows),
+        operands + (order, position),
+    )
+    return out, branch, out_rows
 
 
 def merge(pick_first, a, b):

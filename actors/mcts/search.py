@@ -167,7 +167,7 @@ def _set_node(x, value, *, index):
 
 def _simulate(sim, carry, *, params, model: dict[str, Any], config, max_depth, num_slots):
     """One simulation: creates node ``sim + 1`` in every root that needs a new node."""
-    tree, key, n_dec, n_ch = carry  # n_dec / n_ch: [1 + num sizes] call histograms
+    tree, key, n_dec, n_ch, rows = carry  # n_dec / n_ch: [1 + num sizes] call histograms
     key, k_dec, k_ch = jax.random.split(key, 3)
     b = jnp.arange(tree.node_visits.shape[0])
     parent, slot, child, action, _, tree = traverse(tree, config, max_depth)
@@ -181,27 +181,35 @@ def _simulate(sim, carry, *, params, model: dict[str, Any], config, max_depth, n
     need_dec = expand & ~parent_is_chance
     need_ch = expand & parent_is_chance
 
-    state_emb = jax.tree_util.tree_map(lambda x: x[b, parent], tree.embeddings)
+    # One buffer when state and afterstate embeddings share a structure; else
+    # decision nodes keep states in ``embeddings`` and chance nodes afterstates
+    # in ``afterstate_embeddings``. The calls read their inputs from the tree and
+    # write their outputs into ``rows`` ([B, ...], carried from the last
+    # simulation), which then fill node ``new_index``.
     shared = tree.afterstate_embeddings is None
-    after_emb = (
-        state_emb
-        if shared
-        else jax.tree_util.tree_map(lambda x: x[b, parent], tree.afterstate_embeddings)
-    )
+    state_rows, after_rows = rows
     buckets = model.get("num_buckets", 1)
-    dec, branch = expansion.call_if_needed(
-        need_dec, model["decision"], params, k_dec, action, state_emb, buckets
+    dec, branch, after_rows = expansion.expand(
+        need_dec,
+        model["decision"],
+        params,
+        k_dec,
+        action,
+        parent,
+        tree.embeddings,
+        state_rows if shared else after_rows,
+        buckets,
     )
+    if shared:
+        state_rows, after_rows = after_rows, None
     n_dec = n_dec.at[branch].add(1)
     if config.stochastic:
-        ch, branch = expansion.call_if_needed(
-            need_ch, model["chance"], params, k_ch, action, after_emb, buckets
+        source = tree.embeddings if shared else tree.afterstate_embeddings
+        ch, branch, state_rows = expansion.expand(
+            need_ch, model["chance"], params, k_ch, action, parent, source, state_rows, buckets
         )
         n_ch = n_ch.at[branch].add(1)
-        if shared:
-            new = expansion.merge(need_dec, dec, ch)
-        else:
-            new = expansion.merge(need_dec, dec.replace(embedding=None), ch.replace(embedding=None))
+        new = expansion.merge(need_dec, dec, ch)
     else:
         new = dec
     child_is_chance = need_dec if config.stochastic else jnp.zeros_like(need_dec)
@@ -233,12 +241,10 @@ def _simulate(sim, carry, *, params, model: dict[str, Any], config, max_depth, n
         children_prior=put(tree.children_prior, new.prior),
         children_action=put(tree.children_action, new.action),
     )
-    if shared:
-        updates["embeddings"] = jax.tree_util.tree_map(put, tree.embeddings, new.embedding)
-    else:
-        updates["embeddings"] = jax.tree_util.tree_map(put, tree.embeddings, ch.embedding)
+    updates["embeddings"] = jax.tree_util.tree_map(put, tree.embeddings, state_rows)
+    if not shared:
         updates["afterstate_embeddings"] = jax.tree_util.tree_map(
-            put, tree.afterstate_embeddings, dec.embedding
+            put, tree.afterstate_embeddings, after_rows
         )
     link_root = expand & at_root
     link_inner = expand & ~at_root
@@ -254,7 +260,7 @@ def _simulate(sim, carry, *, params, model: dict[str, Any], config, max_depth, n
     leaf = jnp.where(expand, new_index, child)
     leaf_value = jnp.where(expand, value, tree.node_values[b, jnp.maximum(child, 0)])
     tree = backup(tree, leaf, leaf_value, config.value_sign)
-    return tree, key, n_dec, n_ch
+    return tree, key, n_dec, n_ch, (state_rows, after_rows)
 
 
 def run_search(
@@ -276,7 +282,7 @@ def run_search(
       model: ``{"decision": fn, "chance": fn, "num_buckets": int}``: wrapped
         expansion functions ``(params, key, action [M], embedding [M, ...]) ->
         NewNode`` and the sub-batch buckets of
-        :func:`actors.mcts.expansion.call_if_needed`.
+        :func:`actors.mcts.expansion.expand`.
       num_simulations: number of simulations.
       config: search settings.
       num_slots: ``W``.
@@ -300,5 +306,10 @@ def run_search(
     zero = jnp.zeros(
         (1 + len(expansion.bucket_sizes(batch, model.get("num_buckets", 1))),), jnp.int32
     )
-    tree, _, n_dec, n_ch = loop_fn(0, num_simulations, body, (tree, rng_key, zero, zero))
+    rows = jax.tree_util.tree_map(
+        lambda x: jnp.zeros((x.shape[0],) + x.shape[2:], x.dtype),
+        (tree.embeddings, tree.afterstate_embeddings),
+    )
+    carry = (tree, rng_key, zero, zero, rows)
+    tree, _, n_dec, n_ch, _ = loop_fn(0, num_simulations, body, carry)
     return tree, n_dec, n_ch

@@ -69,3 +69,32 @@ def test_cond_by_rows_matches_cond_on_both_paths(rows, pred):
     x = jnp.arange(3.0)
     got = jax.jit(lambda p: control_flow.cond_by_rows(rows, p, lambda v: v * 2.0, -x, (x,)))(pred)
     np.testing.assert_array_equal(got, x * 2.0 if pred else -x)
+
+
+@pytest.mark.parametrize("rows", [1, 64])
+@pytest.mark.parametrize("pred", [True, False])
+def test_update_if_updates_the_carry_only_when_asked(rows, pred):
+    buf = jnp.zeros((4, 3))
+    fn = lambda c, v: (c[0].at[1].set(v), c[1] + 1)  # noqa: E731
+    got = jax.jit(lambda p: control_flow.update_if(rows, p, fn, (buf, 0), (jnp.ones(3),)))(pred)
+    want = (buf.at[1].set(1.0), 1) if pred else (buf, 0)
+    jax.tree_util.tree_map(np.testing.assert_array_equal, got, want)
+
+
+@pytest.mark.parametrize("index", [-1, 0, 1, 2, 5])
+def test_switch_update_matches_lax_switch_and_runs_only_the_selected_branch(index):
+    calls = {}
+
+    def branch(k):
+        def fn(carry, x):
+            jax.debug.callback(lambda: calls.__setitem__(k, calls.get(k, 0) + 1))
+            return carry.at[k].add(x)
+
+        return fn
+
+    branches = [branch(k) for k in range(3)]
+    carry, x = jnp.zeros(3), jnp.float32(2.0)
+    got = jax.jit(lambda i: control_flow.switch_update(i, branches, carry, (x,)))(index)
+    jax.effects_barrier()
+    assert calls == {min(max(index, 0), 2): 1}
+    np.testing.assert_array_equal(got, jax.lax.switch(index, branches, carry, x))

@@ -102,6 +102,39 @@ def test_different_afterstate_structure_uses_two_buffers():
     np.testing.assert_allclose(out.visit_counts.sum(-1), 20)
 
 
+def test_two_buffer_search_matches_the_one_buffer_search_node_for_node():
+    """States live in ``embeddings`` at decision nodes and afterstates in
+    ``afterstate_embeddings`` at chance nodes; the search itself is unchanged."""
+    model = toy_models.random_stochastic_model(seed=4)
+
+    def dec(params, key, action, state):
+        out, after = model.decision_fn(params, key, action, state)
+        return out, {"id": after, "extra": jnp.ones((after.shape[0], 2))}
+
+    def cha(params, key, code, after):
+        return model.chance_fn(params, key, code, after["id"])
+
+    root = model.root(jnp.array([0, 1, 2, 3], jnp.int32))
+    search = jax.jit(
+        lambda d, c: mcts.stochastic_muzero_policy(
+            None, jax.random.PRNGKey(0), root, d, c, 24, num_expansion_buckets=2
+        ),
+        static_argnums=(0, 1),
+    )
+    one, two = search(model.decision_fn, model.chance_fn), search(dec, cha)
+    np.testing.assert_array_equal(one.visit_counts, two.visit_counts)
+    np.testing.assert_allclose(one.qvalues, two.qvalues, rtol=1e-6)
+    t1, t2 = one.search_tree, two.search_tree
+    created = np.asarray(t1.parents) >= 0
+    chance = np.asarray(t1.is_chance)
+    ids_two = np.where(chance, t2.afterstate_embeddings["id"], t2.embeddings)
+    np.testing.assert_array_equal(
+        np.where(created, t1.embeddings, 0), np.where(created, ids_two, 0)
+    )
+    extra = np.asarray(t2.afterstate_embeddings["extra"])
+    assert (extra[created & chance] == 1).all()  # other rows of a buffer are never read
+
+
 def test_compact_tree_is_much_smaller_than_dense_for_chess_sizes():
     """Shapes only (eval_shape): B=1024, 800 simulations, 4672 actions, 64 codes."""
     batch, sims, actions, codes = 1024, 800, 4672, 64
