@@ -8,7 +8,7 @@ depend on the weights) on real chess positions (seeded random games).
   stochastic_muzero_policy`` (chance candidates, ``--chance_top_k``) and
   ``mctx.stochastic_muzero_policy`` (dense K**M = 4096 joint chance outcomes, as
   mctx needs), same network and budget, plus the network alone (the recurrent
-  calls the search made, on the same batch, without a search) and the share of
+  calls the search made, on the same batch, every output computed, without a search) and the share of
   time outside the network. Every executable (both searches and the network
   alone) is compiled for the XLA:CPU runtime ``actors.mcts.xla_runtime`` picks
   for the search's B, as the agents do; ``--cpu-runtime default|legacy`` forces one.
