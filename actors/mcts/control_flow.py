@@ -1,11 +1,12 @@
 """Run-time conditionals that keep XLA:CPU's intra-op thread pool.
 
 ``run_if(pred, fn, default)`` is ``jax.lax.cond(pred, fn, lambda: default)``
-written as a ``while_loop`` of zero or one trips, and ``switch`` is the same
-for ``jax.lax.switch``; ``update_if`` and ``switch_update`` are the forms whose
-branches update a carry (e.g. a tree buffer written in place). The reason is speed, not semantics: XLA:CPU (jax
-0.4.34, thunk runtime) runs the convolutions and dots inside a ``cond`` branch
-without its intra-op (Eigen) thread pool, while a ``while`` body keeps it.
+written as a ``while_loop`` of zero or one trips; ``update_if`` and
+``switch_update`` are the same for a ``cond`` / ``jax.lax.switch`` whose
+branches update a carry (the search's embedding rows, in place). The reason is
+speed, not semantics: XLA:CPU (jax 0.4.34, thunk runtime) runs the convolutions
+and dots inside a ``cond`` branch without its intra-op (Eigen) thread pool,
+while a ``while`` body keeps it.
 Measured on 2 cores (``bench/bench_conditionals.py``, 100 chained calls of the
 cpu_small VQHybrid decision network): under ``lax.cond`` 1.11x (B = 16) and
 1.26x (B = 64) the inline time, under ``run_if`` 1.02x and 1.03x; with
@@ -58,20 +59,6 @@ def _run_if_threaded(pred, fn, default, operands: tuple):
 
     _, out, operands = jax.lax.while_loop(lambda carry: carry[0], body, (pred, default, operands))
     return out, operands
-
-
-def switch(index, branches: Sequence[Callable[..., Any]], operands: tuple = ()):
-    """``branches[index](*operands)`` for a scalar int ``index`` (clamped to the valid
-    range, as ``jax.lax.switch``); every branch returns the same structure. Branch
-    0 is the fallback and always runs (keep it cheap, e.g. zeros); any other
-    branch runs only when selected. The operands pass from one branch's loop to
-    the next (see :func:`run_if`)."""
-    index = jnp.clip(jnp.asarray(index, jnp.int32), 0, len(branches) - 1)
-    operands = tuple(operands)
-    out = branches[0](*operands)
-    for i, branch in enumerate(branches[1:], start=1):
-        out, operands = _run_if_threaded(index == i, branch, out, operands)
-    return out
 
 
 def update_if(rows: int, pred, fn: Callable[..., Any], carry, operands: tuple = ()):

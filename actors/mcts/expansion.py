@@ -6,7 +6,7 @@ network value, and the reward / discount of the edge that leads to it.
 
 Each recurrent function is called at most once per simulation, on the whole
 batch, and only when at least one root in the batch needs it
-(:func:`actors.mcts.control_flow.run_if`): with ``B = 1`` every simulation costs
+(:func:`actors.mcts.control_flow.update_if`): with ``B = 1`` every simulation costs
 exactly one network call, where mctx always evaluates both functions.
 """
 

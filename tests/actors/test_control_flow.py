@@ -1,4 +1,5 @@
-"""run_if / switch: lax.cond / lax.switch semantics, and only the selected branch runs."""
+"""run_if / update_if / switch_update: lax.cond / lax.switch semantics, and only the selected
+branch runs."""
 
 import jax
 import jax.numpy as jnp
@@ -37,23 +38,6 @@ def test_run_if_evaluates_fn_at_most_once(pred, runs):
     jax.effects_barrier()
     assert int(out) == (7 if pred else 0)
     assert calls.get("fn", 0) == runs
-
-
-@pytest.mark.parametrize("index", [-3, 0, 1, 2, 7])
-def test_switch_matches_lax_switch(index):
-    branches = [lambda k=k: jnp.full((3,), k, jnp.float32) * 10.0 for k in range(3)]
-    got = jax.jit(lambda i: control_flow.switch(i, branches))(index)
-    want = jax.lax.switch(index, branches)
-    np.testing.assert_array_equal(got, want)
-
-
-def test_switch_runs_only_the_selected_branch_and_the_fallback():
-    calls = {}
-    branches = [_counted(calls, k, jnp.int32(k)) for k in range(4)]
-    out = jax.jit(lambda i: control_flow.switch(i, branches))(2)
-    jax.effects_barrier()
-    assert int(out) == 2
-    assert calls == {0: 1, 2: 1}
 
 
 def test_run_if_under_vmap_selects_per_row():
