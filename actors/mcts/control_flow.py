@@ -31,7 +31,7 @@ def run_if(pred, fn: Callable[..., Any], default, operands: tuple = ()):
     they then ride in the loop state, and XLA need not copy a closed-over buffer
     into every loop that reads it.
     """
-    out, _ = _run_if_threaded(pred, fn, default, tuple(operands))
+    out, _ = _update_if_threaded(pred, lambda _, *ops: fn(*ops), default, tuple(operands))
     return out
 
 
@@ -49,18 +49,6 @@ def cond_by_rows(rows: int, pred, fn: Callable[..., Any], default, operands: tup
     return run_if(pred, fn, default, operands)
 
 
-def _run_if_threaded(pred, fn, default, operands: tuple):
-    """:func:`run_if` that also returns the operands as they leave the loop."""
-    pred = jnp.asarray(pred, bool)
-
-    def body(carry):
-        _, _, ops = carry
-        return jnp.zeros((), bool), fn(*ops), ops
-
-    _, out, operands = jax.lax.while_loop(lambda carry: carry[0], body, (pred, default, operands))
-    return out, operands
-
-
 def update_if(rows: int, pred, fn: Callable[..., Any], carry, operands: tuple = ()):
     """``fn(carry, *operands)`` if the scalar bool ``pred`` holds, else ``carry``.
 
@@ -75,6 +63,7 @@ def update_if(rows: int, pred, fn: Callable[..., Any], carry, operands: tuple = 
 
 
 def _update_if_threaded(pred, fn, carry, operands: tuple):
+    """:func:`update_if` as a 0/1-trip loop that also returns the operands as they leave it."""
     pred = jnp.asarray(pred, bool)
 
     def body(state):
