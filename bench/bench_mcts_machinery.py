@@ -21,7 +21,6 @@ import json
 import os
 import statistics
 import sys
-import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -29,15 +28,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from bench.bench_mcts_model import (  # noqa: E402
-    PRETRAINED,
-    call_plan,
-    load_bundle,
-    network_alone_fn,
-    positions,
-    run_header,
-    search_fn,
-)
+from bench import bench_mcts_model as model  # noqa: E402
 
 
 class StandInFns:
@@ -88,27 +79,17 @@ def machinery_row(bundle, fns, batch: int, sims: int, repeats: int) -> dict:
     from actors import mcts
     from actors.mcts import xla_runtime
 
-    _, obs, legal = positions(batch)
+    _, obs, legal = model.positions(batch)
     root = bundle.root(obs)
     key = jax.random.PRNGKey(0)
-    run = search_fn(
+    run = model.search_fn(
         fns, sims, mcts.stochastic_muzero_policy, chance_mode="neutral", dirichlet_fraction=0.0
     )
     args = (bundle.params, key, root.prior_logits, root.value, root.embedding, jnp.asarray(~legal))
-    plan = call_plan(jax.block_until_ready(run(*args)))
+    plan = model.call_plan(jax.block_until_ready(run(*args)))
     runtime = xla_runtime.runtime_for(batch, jax.default_backend())
-    alone = [network_alone_fn(fns, key, size, nd, nc, runtime) for size, nd, nc in plan]
-    for fn in alone:
-        jax.block_until_ready(fn(bundle.params, root.embedding))
-    walls, nets = [], []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(run(*args))
-        walls.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        for fn in alone:
-            jax.block_until_ready(fn(bundle.params, root.embedding))
-        nets.append(time.perf_counter() - t0)
+    alone = [model.network_alone_fn(fns, key, size, nd, nc, runtime) for size, nd, nc in plan]
+    walls, nets = model.side_by_side(run, args, alone, bundle.params, root.embedding, repeats)
     per_sim = [(w - n) / sims * 1e3 for w, n in zip(walls, nets, strict=True)]
     return {
         "B": batch,
@@ -128,8 +109,10 @@ def main(argv=None):
     p.add_argument("--sims", type=int, nargs="*", default=[800])
     p.add_argument("--repeats", type=int, default=5)
     args = p.parse_args(argv)
-    bundle, source = load_bundle(PRETRAINED)
-    print(json.dumps(run_header(source + " (shapes only: a stand-in network runs)")), flush=True)
+    bundle, source = model.load_bundle(model.PRETRAINED)
+    print(
+        json.dumps(model.run_header(source + " (shapes only: a stand-in network runs)")), flush=True
+    )
     fns = StandInFns(bundle.stochastic_fns(32))
     rows = []
     for sims in args.sims:

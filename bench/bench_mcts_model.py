@@ -169,6 +169,23 @@ def search_fn(fns, sims: int, policy=None, runtime: str | None = None, **extra):
     return xla_runtime.BatchJit(run, batch_of=lambda *args: args[-1].shape[0], runtime=runtime)
 
 
+def side_by_side(run, args, alone, params, root_embedding, repeats: int):
+    """``(search seconds, network-alone seconds)`` lists of ``repeats`` rounds, each round
+    timing ``run(*args)`` then every function of ``alone`` (compiled first, untimed)."""
+    for fn in alone:
+        jax.block_until_ready(fn(params, root_embedding))
+    walls, nets = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(run(*args))
+        walls.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for fn in alone:
+            jax.block_until_ready(fn(params, root_embedding))
+        nets.append(time.perf_counter() - t0)
+    return walls, nets
+
+
 def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work, runtime=None):
     from actors import mcts
     from actors.mcts import xla_runtime
@@ -207,17 +224,7 @@ def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work, r
         else:  # the sub-batch sizes the search actually evaluated
             plan = call_plan(out)
         alone = [network_alone_fn(fns, key, size, nd, nc, runtime) for size, nd, nc in plan]
-        for fn in alone:  # compile
-            jax.block_until_ready(fn(bundle.params, root.embedding))
-        walls, nets = [], []
-        for _ in range(repeats):  # search and network alone side by side, round by round
-            t0 = time.perf_counter()
-            jax.block_until_ready(run(*args))
-            walls.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            for fn in alone:
-                jax.block_until_ready(fn(bundle.params, root.embedding))
-            nets.append(time.perf_counter() - t0)
+        walls, nets = side_by_side(run, args, alone, bundle.params, root.embedding, repeats)
         wall, net = statistics.median(walls), statistics.median(nets)
         outside = statistics.median(max(0.0, 1 - n / w) for w, n in zip(walls, nets, strict=True))
         rows.append(
