@@ -33,7 +33,7 @@ $(STAMP): requirements.lock pyproject.toml
 	$(VPY) -m pip install -q --disable-pip-version-check -r requirements.lock
 	$(VPY) -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
 	$(VPY) -m pip check
-	$(VPY) -c "from actors.mcts import top_k_logsumexp, write_node; print('C++ kernels:', top_k_logsumexp.native_status(), write_node.native_status())"
+	$(VPY) -c "from actors.mcts.top_k_logsumexp import native_status; print('top_k_logsumexp kernel:', native_status())"
 	@touch $@
 
 # The main job: the whole pipeline at small scale on the embedded default

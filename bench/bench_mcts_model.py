@@ -35,7 +35,6 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from actors.mcts import write_node  # noqa: E402
 from actors.mcts.top_k_logsumexp import native_status  # noqa: E402
 from bench.machine import describe  # noqa: E402
 
@@ -137,7 +136,6 @@ def run_header(source: str) -> dict:
         "jax": jax.__version__,
         "model": source,
         "top_k_kernel": native_status(),
-        "write_node_kernel": write_node.native_status(),
     }
 
 

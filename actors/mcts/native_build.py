@@ -12,10 +12,7 @@ never load a half-written library.
 
 from __future__ import annotations
 
-import ctypes
-import functools
 import hashlib
-import logging
 import os
 import platform
 import shlex
@@ -25,8 +22,6 @@ import tempfile
 from pathlib import Path
 
 BASE_FLAGS = ("-O3", "-march=native", "-std=c++17", "-shared", "-fPIC", "-w")
-
-_log = logging.getLogger(__name__)
 
 
 class NativeBuildError(RuntimeError):
@@ -115,31 +110,3 @@ def library_path(source: Path) -> Path:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return target
-
-
-def enabled() -> bool:
-    """False when ``VQM_NATIVE_KERNELS=0`` (read when a function is compiled)."""
-    return os.environ.get("VQM_NATIVE_KERNELS", "1") != "0"
-
-
-@functools.cache
-def register(source: Path, symbol: str, target: str) -> tuple[str | None, str | None]:
-    """Builds ``source`` (once per process), loads it and registers its FFI handler
-    ``symbol`` as the XLA:CPU custom-call target ``target``.
-
-    Returns:
-      ``(library path, None)``, or ``(None, reason)`` when the library cannot be built
-      or loaded; the failure is logged once and the caller lowers to plain XLA ops.
-    """
-    import jax.extend.ffi
-
-    try:
-        path = library_path(source)
-        handler = getattr(ctypes.cdll.LoadLibrary(str(path)), symbol)
-        jax.extend.ffi.register_ffi_target(
-            target, jax.extend.ffi.pycapsule(handler), platform="cpu"
-        )
-    except (NativeBuildError, OSError, AttributeError) as e:
-        _log.warning("%s: using plain XLA ops, the C++ kernel is unavailable: %s", target, e)
-        return None, str(e)
-    return str(path), None

@@ -24,7 +24,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from actors.mcts import base, expansion, selection, write_node
+from actors.mcts import base, expansion, selection
 from actors.mcts import tree as tree_lib
 
 
@@ -164,9 +164,8 @@ def backup(tree: tree_lib.Tree, leaf, leaf_value, value_sign: float) -> tree_lib
 
 
 def _set_node(x, value, *, index):
-    """``x[:, index] = value`` for ``x`` ``[B, N, ...]`` and a scalar ``index`` (large rows,
-    the embeddings, by :func:`actors.mcts.write_node.write_node`'s streaming stores)."""
-    return write_node.write_node(x, value.astype(x.dtype), index)
+    """``x[:, index] = value`` for ``x`` ``[B, N, ...]`` and a scalar ``index``."""
+    return jax.lax.dynamic_update_index_in_dim(x, value.astype(x.dtype), index, axis=1)
 
 
 def _simulate(sim, carry, *, params, model: dict[str, Any], config, max_depth, num_slots):

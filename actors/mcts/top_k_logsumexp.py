@@ -17,7 +17,10 @@ compile takes.
 
 from __future__ import annotations
 
+import ctypes
 import functools
+import logging
+import os
 from pathlib import Path
 
 import jax
@@ -31,6 +34,8 @@ from actors.mcts import native_build
 SOURCE = Path(__file__).parent / "csrc" / "top_k_logsumexp.cc"
 TARGET = "vqm_top_k_logsumexp"
 MAX_NATIVE_K = 64  # sorted insertion: O(k) per accepted entry; XLA's TopK above this
+
+_log = logging.getLogger(__name__)
 
 
 def reference(logits, k: int):
@@ -69,15 +74,26 @@ def top_k_logsumexp(logits, k: int):
 def native_status() -> str:
     """``"native: <library>"`` if CPU compiles use the C++ kernel (for float32, ``k <=
     MAX_NATIVE_K``), else ``"xla: <why not>"``. Builds the library if needed."""
-    if not native_build.enabled():
+    if os.environ.get("VQM_NATIVE_KERNELS", "1") == "0":
         return "xla: VQM_NATIVE_KERNELS=0"
     library, error = _load()
     return f"native: {library}" if library else f"xla: {error}"
 
 
+@functools.cache
 def _load() -> tuple[str | None, str | None]:
-    """``(library, None)`` once the kernel is built and registered, else ``(None, reason)``."""
-    return native_build.register(SOURCE, "TopKLogSumExp", TARGET)
+    """Builds, loads and registers the kernel once per process: ``(library, None)`` or
+    ``(None, reason)``; a failure is logged once and the XLA path is used."""
+    try:
+        path = native_build.library_path(SOURCE)
+        handler = ctypes.cdll.LoadLibrary(str(path)).TopKLogSumExp
+        jax.extend.ffi.register_ffi_target(
+            TARGET, jax.extend.ffi.pycapsule(handler), platform="cpu"
+        )
+    except (native_build.NativeBuildError, OSError, AttributeError) as e:
+        _log.warning("top_k_logsumexp: using XLA's TopK, the C++ kernel is unavailable: %s", e)
+        return None, str(e)
+    return str(path), None
 
 
 def _abstract_eval(logits, *, k):
@@ -116,7 +132,7 @@ def _cpu_lowering(ctx, logits, *, k):
     use_native = (
         aval.dtype == jnp.float32
         and k <= MAX_NATIVE_K
-        and native_build.enabled()
+        and os.environ.get("VQM_NATIVE_KERNELS", "1") != "0"
         and _load()[0] is not None
     )
     if use_native:
