@@ -28,6 +28,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+from actors.mcts import base  # noqa: E402
 from bench import bench_mcts_model as model  # noqa: E402
 
 
@@ -47,8 +48,6 @@ class StandInFns:
         return self.real.root_embedding(state)
 
     def decision_fn(self, params, key, action, emb):
-        from actors.mcts import base
-
         state = emb["state"]
         h = (action * 40503 + 17) % 64
         value = 0.3 * jnp.sin(h.astype(jnp.float32) + state[:, 0, 0, 0])
@@ -58,8 +57,6 @@ class StandInFns:
         return out, dict(emb, state=state * 0.999, codes=self.codes[h])
 
     def chance_fn(self, params, key, slot, emb):
-        from actors.mcts import base
-
         state = emb["state"]
         codes = emb["codes"][jnp.arange(slot.shape[0]), slot]
         h = (slot * 7 + codes[:, 0]) % 16
@@ -109,6 +106,12 @@ def main(argv=None):
     p.add_argument("--sims", type=int, nargs="*", default=[800])
     p.add_argument("--repeats", type=int, default=5)
     args = p.parse_args(argv)
+    for name in ("batch", "sims"):
+        bad = [v for v in getattr(args, name) if v < 1]
+        if bad or not getattr(args, name):
+            p.error(f"--{name} needs values >= 1, got {getattr(args, name)}")
+    if args.repeats < 1:
+        p.error(f"--repeats must be >= 1, got {args.repeats}")
     bundle, source = model.load_bundle(model.PRETRAINED)
     print(
         json.dumps(model.run_header(source + " (shapes only: a stand-in network runs)")), flush=True
