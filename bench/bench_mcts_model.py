@@ -139,22 +139,28 @@ def run_header(source: str) -> dict:
     }
 
 
-def search_fn(fns, sims: int, policy=None, runtime: str | None = None, **extra):
+def search_fn(
+    fns, sims: int, policy=None, runtime: str | None = None, reuse_tree: bool = True, **extra
+):
     """Compiled ``(params, key, prior, value, root state, invalid) -> policy output`` of
     ``policy`` (default ``actors.mcts.stochastic_muzero_policy``; or mctx's) over the
     bundle's stochastic fns ``fns`` with ``sims`` simulations and ``extra`` options, on
-    XLA runtime ``runtime`` (None: ``actors.mcts.xla_runtime``'s choice for B)."""
+    XLA runtime ``runtime`` (None: ``actors.mcts.xla_runtime``'s choice for B). With
+    ``reuse_tree`` (actors.mcts only) each call writes its tree into the last one's
+    buffers, as the agents do (``actors.mcts.tree_reuse``)."""
     from actors import mcts
-    from actors.mcts import xla_runtime
+    from actors.mcts import tree_reuse, xla_runtime
 
     policy = policy or mcts.stochastic_muzero_policy
+    ours = policy is mcts.stochastic_muzero_policy
 
-    def run(params, key, prior, value, state, invalid):
+    def run(params, key, prior, value, state, invalid, tree_workspace=None):
         r = mcts.RootFnOutput(prior_logits=prior, value=value, embedding=fns.root_embedding(state))
-        if policy is not mcts.stochastic_muzero_policy:
+        if not ours:
             import mctx
 
             r = mctx.RootFnOutput(prior_logits=prior, value=value, embedding=r.embedding)
+        kw = extra if tree_workspace is None else dict(extra, tree_workspace=tree_workspace)
         return policy(
             params,
             key,
@@ -163,10 +169,13 @@ def search_fn(fns, sims: int, policy=None, runtime: str | None = None, **extra):
             chance_recurrent_fn=fns.chance_fn,
             num_simulations=sims,
             invalid_actions=invalid,
-            **extra,
+            **kw,
         )
 
-    return xla_runtime.BatchJit(run, batch_of=lambda *args: args[-1].shape[0], runtime=runtime)
+    batch_of = lambda *args: args[5].shape[0]  # noqa: E731
+    if ours and reuse_tree:
+        return tree_reuse.ReusedTreeSearch(run, batch_of=batch_of, runtime=runtime)
+    return xla_runtime.BatchJit(run, batch_of=batch_of, runtime=runtime)
 
 
 def side_by_side(run, args, alone, params, root_embedding, repeats: int):
@@ -186,7 +195,17 @@ def side_by_side(run, args, alone, params, root_embedding, repeats: int):
     return walls, nets
 
 
-def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work, runtime=None):
+def search_rows(
+    bundle,
+    batch,
+    sims,
+    top_k,
+    repeats,
+    with_mctx,
+    mctx_max_work,
+    runtime=None,
+    reuse_tree=True,
+):
     from actors import mcts
     from actors.mcts import xla_runtime
 
@@ -210,7 +229,7 @@ def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work, r
             policy = mcts.stochastic_muzero_policy
             extra = {"chance_mode": "neutral", "dirichlet_fraction": 0.0}
 
-        run = search_fn(fns, sims, policy, runtime, **extra)
+        run = search_fn(fns, sims, policy, runtime, reuse_tree, **extra)
 
         args = (bundle.params, key, root.prior_logits, root.value, root.embedding, invalid)
         out = jax.block_until_ready(run(*args))  # compile; the call plan comes from this run
@@ -243,6 +262,7 @@ def search_rows(bundle, batch, sims, top_k, repeats, with_mctx, mctx_max_work, r
                 "chance_calls": n_ch,
                 "chance_outcomes": None if name == "mctx" else top_k,
                 "xla_runtime": runtime,
+                "tree": "reused" if name == "actors.mcts" and reuse_tree else "fresh",
             }
         )
         print(json.dumps(rows[-1]), flush=True)
@@ -296,6 +316,11 @@ def main(argv=None):
     p.add_argument("--acting-plies", type=int, default=40)
     p.add_argument("--skip-acting", action="store_true")
     p.add_argument(
+        "--fresh-tree",
+        action="store_true",
+        help="allocate every actors.mcts tree anew instead of reusing the last one's buffers",
+    )
+    p.add_argument(
         "--cpu-runtime",
         choices=["auto", "default", "legacy"],
         default="auto",
@@ -316,6 +341,7 @@ def main(argv=None):
                 not args.skip_mctx,
                 args.mctx_max_work,
                 None if args.cpu_runtime == "auto" else args.cpu_runtime,
+                not args.fresh_tree,
             )
     if not args.skip_acting and args.acting_games > 0:
         if not os.path.exists(args.checkpoint):

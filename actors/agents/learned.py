@@ -32,7 +32,7 @@ import numpy as np
 from actors import mcts
 from actors.agents.base import BaseAgent, SearchLimit
 from actors.agents.model_bundle import DEFAULT_CHANCE_TOP_K, ModelBundle
-from actors.mcts import xla_runtime
+from actors.mcts import tree_reuse
 from envs.chess import actions as chess_actions
 from envs.chess import observation as chess_obs
 
@@ -143,7 +143,7 @@ class MCTSAgent(_LearnedAgent):
         self.chance_top_k = chance_top_k or None  # 0 / None: all K ** M joint codes
         fns = b.stochastic_fns(self.chance_top_k) if b.stochastic else None
 
-        def search(params, key, root, invalid):
+        def search(params, key, root, invalid, tree_workspace):
             if b.stochastic:
                 root = root.replace(embedding=fns.root_embedding(root.embedding))
                 return mcts.stochastic_muzero_policy(
@@ -161,6 +161,7 @@ class MCTSAgent(_LearnedAgent):
                     # VQPure's code-repeat rule (10 steps) lives in the bundle's
                     # functions: the search's own rule compares slot indices.
                     pure_code_repeat_terminal=None,
+                    tree_workspace=tree_workspace,
                 )
             return mcts.muzero_policy(
                 params,
@@ -173,18 +174,21 @@ class MCTSAgent(_LearnedAgent):
                 dirichlet_fraction=0.0,
                 top_k=top_k,
                 root_slots=root_slots,
+                tree_workspace=tree_workspace,
             )
 
         # One executable per padded batch size, on the XLA:CPU runtime that is
-        # faster for it (actors.mcts.xla_runtime).
-        self._search = xla_runtime.BatchJit(search, batch_of=lambda *args: args[-1].shape[0])
+        # faster for it (actors.mcts.xla_runtime); each search writes its tree into
+        # the last one's buffers (actors.mcts.tree_reuse).
+        self._search = tree_reuse.ReusedTreeSearch(search, batch_of=lambda *args: args[-1].shape[0])
 
     def new_game(self) -> None:
         self._moves_played = 0
 
     def search(self, boards: Sequence[chess.Board]):
         """The PolicyOutput of one batched search over ``boards`` (rows beyond
-        ``len(boards)`` are padding up to ``bucket_size``)."""
+        ``len(boards)`` are padding up to ``bucket_size``). Its ``search_tree`` is
+        valid until this agent's next search, which reuses its buffers."""
         obs, legal = _encode(boards)
         root = self.bundle.root(obs)
         self._key, key = jax.random.split(self._key)

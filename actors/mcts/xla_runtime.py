@@ -29,7 +29,8 @@ def runtime_for(batch: int, backend: str, legacy_min_batch: int = LEGACY_MIN_BAT
     return "legacy" if backend == "cpu" and batch >= legacy_min_batch else "default"
 
 
-def _signature(args) -> tuple:
+def signature(args) -> tuple:
+    """A hashable key of an argument pytree's structure, shapes, dtypes and weak types."""
     leaves, treedef = jax.tree_util.tree_flatten(args)
     return treedef, tuple(
         (np.shape(x), jnp.result_type(x), bool(getattr(x, "weak_type", False))) for x in leaves
@@ -42,8 +43,9 @@ class BatchJit:
 
     ``batch_of(*args) -> int`` reads the number of roots from the arguments.
     Called inside a trace (another ``jit``, ``jax.eval_shape``) it is the plain
-    ``jax.jit(fn)``.
-    ``runtimes`` records the choice per compiled signature (for benchmarks and tests).
+    ``jax.jit(fn)``. ``donate_argnames`` is ``jax.jit``'s (arguments whose buffers
+    the caller gives up, e.g. a tree workspace). ``runtimes`` records the choice per
+    compiled signature (for benchmarks and tests).
     """
 
     def __init__(
@@ -52,10 +54,11 @@ class BatchJit:
         batch_of: Callable[..., int],
         legacy_min_batch: int = LEGACY_MIN_BATCH,
         runtime: str | None = None,
+        donate_argnames: tuple[str, ...] = (),
     ):
         if runtime not in (None, "default", "legacy"):
             raise ValueError(f"runtime must be None, 'default' or 'legacy', got {runtime!r}")
-        self._jitted = jax.jit(fn)
+        self._jitted = jax.jit(fn, donate_argnames=donate_argnames)
         self._batch_of = batch_of
         self._legacy_min_batch = legacy_min_batch
         self._runtime = runtime
@@ -78,9 +81,9 @@ class BatchJit:
     def __call__(self, *args):
         if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(args)):
             return self._jitted(*args)  # inside a trace (jit, eval_shape): the plain jit
-        signature = _signature(args)
-        compiled = self._compiled.get(signature)
+        key = signature(args)
+        compiled = self._compiled.get(key)
         if compiled is None:
-            compiled, self.runtimes[signature] = self._compile(args)
-            self._compiled[signature] = compiled
+            compiled, self.runtimes[key] = self._compile(args)
+            self._compiled[key] = compiled
         return compiled(*args)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import chess
+import jax
 import numpy as np
 import pytest
 
@@ -53,6 +54,26 @@ def test_vq_mcts_agent_plays_and_reports_visits(hybrid_ckpt, mode):
     assert counts[~legal].sum() == 0
     rec = play_game(agent, RandomAgent(2), max_plies=12)
     assert rec.pgn.headers["Termination"] in ("ply_cap", "checkmate", "stalemate")
+
+
+@pytest.mark.parametrize("kind", ["vq_hybrid", "muzero"])
+def test_mcts_agent_reuses_its_last_tree_with_unchanged_results(kind, hybrid_ckpt, muzero_ckpt):
+    """The second search writes into the first one's tree (same padded batch size); an
+    agent whose first search had another batch size starts that search on a fresh tree.
+    Both second searches use the same key, so they must agree exactly."""
+    ckpt = hybrid_ckpt if kind == "vq_hybrid" else muzero_ckpt
+    spec = f"{kind},checkpoint={ckpt},simulations=8,seed=5"
+    opened = chess.Board()
+    opened.push_san("e4")
+    reusing, fresh = make_agent(spec), make_agent(spec)
+    first = reusing.search([chess.Board()])
+    fresh.search([chess.Board(), opened, chess.Board()])  # padded to 4 roots
+    second = reusing.search([opened])
+    embeddings = jax.tree_util.tree_leaves(first.search_tree.embeddings)
+    assert all(x.is_deleted() for x in embeddings)  # donated to the second search
+    want = fresh.search([opened])
+    np.testing.assert_array_equal(second.visit_counts, want.visit_counts)
+    np.testing.assert_array_equal(second.qvalues, want.qvalues)
 
 
 def test_muzero_mcts_agent_and_wrong_kind(muzero_ckpt, hybrid_ckpt):
