@@ -4,7 +4,9 @@ Loads the ``actors/mcts`` modules of ``--old-rev`` (``git show``; tree, expansio
 search, policies and what they import) as stand-in modules, builds the same jitted
 search (cpu_small VQHybrid network, neutral chance mode, 32 chance candidates)
 with both policies, and times them in alternating rounds, so both see the same
-machine state. Prints medians.
+machine state. Prints medians and each round's ratio. Both are built by
+``bench_mcts_model.search_fn``: this checkout's search reuses its last tree's
+buffers as the agents do; an older policy without ``tree_workspace`` allocates.
 
     python bench/bench_mcts_ab.py --old-rev 44e4086 --runs 1/100 16/100 64/100 1/800
 """
@@ -145,6 +147,10 @@ def main(argv=None):
         old, new = med[args.old_rev], med["this checkout"]
         row.update(old_s=round(old, 4), new_s=round(new, 4))
         row["speedup"] = round(old / new, 3)
+        row["speedup_rounds"] = [
+            round(o / n, 3)
+            for o, n in zip(times[args.old_rev], times["this checkout"], strict=True)
+        ]
         print(json.dumps(row), flush=True)
 
 

@@ -11,7 +11,7 @@ time per simulation: traversal, expansion gathers and buckets, child slots, node
 writes, backup, tree allocation. Tree shapes differ from the real network's (other
 values and priors); the call plan is printed.
 
-    python bench/bench_mcts_machinery.py [--batch 16 64] [--sims 800] [--repeats 5]
+    python bench/bench_mcts_machinery.py [--batch 16 64] [--sims 800] [--repeats 5] [--fresh-tree]
 """
 
 from __future__ import annotations
@@ -71,7 +71,9 @@ class StandInFns:
         return out, dict(emb, state=nxt, codes=jnp.zeros_like(emb["codes"]))
 
 
-def machinery_row(bundle, fns, batch: int, sims: int, repeats: int) -> dict:
+def machinery_row(
+    bundle, fns, batch: int, sims: int, repeats: int, reuse_tree: bool = True
+) -> dict:
     """Search with ``fns`` and the stand-in calls alone, in alternating rounds."""
     from actors import mcts
     from actors.mcts import xla_runtime
@@ -80,13 +82,20 @@ def machinery_row(bundle, fns, batch: int, sims: int, repeats: int) -> dict:
     root = bundle.root(obs)
     key = jax.random.PRNGKey(0)
     run = model.search_fn(
-        fns, sims, mcts.stochastic_muzero_policy, chance_mode="neutral", dirichlet_fraction=0.0
+        fns,
+        sims,
+        mcts.stochastic_muzero_policy,
+        reuse_tree=reuse_tree,
+        chance_mode="neutral",
+        dirichlet_fraction=0.0,
     )
     args = (bundle.params, key, root.prior_logits, root.value, root.embedding, jnp.asarray(~legal))
     plan = model.call_plan(jax.block_until_ready(run(*args)))
     runtime = xla_runtime.runtime_for(batch, jax.default_backend())
     alone = [model.network_alone_fn(fns, key, size, nd, nc, runtime) for size, nd, nc in plan]
-    walls, nets = model.side_by_side(run, args, alone, bundle.params, root.embedding, repeats)
+    walls, nets, steals = model.side_by_side(
+        run, args, alone, bundle.params, root.embedding, repeats
+    )
     per_sim = [(w - n) / sims * 1e3 for w, n in zip(walls, nets, strict=True)]
     return {
         "B": batch,
@@ -95,8 +104,10 @@ def machinery_row(bundle, fns, batch: int, sims: int, repeats: int) -> dict:
         "stand_in_alone_s": round(statistics.median(nets), 4),
         "machinery_ms_per_sim": round(statistics.median(per_sim), 3),
         "machinery_ms_per_sim_rounds": [round(x, 3) for x in per_sim],
+        "steal_s_rounds": [round(x, 2) for x in steals],
         "call_plan": plan,
         "xla_runtime": runtime,
+        "tree": "reused" if reuse_tree else "fresh",
     }
 
 
@@ -105,6 +116,11 @@ def main(argv=None):
     p.add_argument("--batch", type=int, nargs="*", default=[16, 64])
     p.add_argument("--sims", type=int, nargs="*", default=[800])
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument(
+        "--fresh-tree",
+        action="store_true",
+        help="allocate every tree anew instead of reusing the last one's buffers",
+    )
     args = p.parse_args(argv)
     for name in ("batch", "sims"):
         bad = [v for v in getattr(args, name) if v < 1]
@@ -120,7 +136,7 @@ def main(argv=None):
     rows = []
     for sims in args.sims:
         for batch in args.batch:
-            rows.append(machinery_row(bundle, fns, batch, sims, args.repeats))
+            rows.append(machinery_row(bundle, fns, batch, sims, args.repeats, not args.fresh_tree))
             print(json.dumps(rows[-1]), flush=True)
     return rows
 

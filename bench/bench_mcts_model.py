@@ -12,12 +12,15 @@ depend on the weights) on real chess positions (seeded random games).
   time outside the network. Every executable (both searches and the network
   alone) is compiled for the XLA:CPU runtime ``actors.mcts.xla_runtime`` picks
   for the search's B, as the agents do; ``--cpu-runtime default|legacy`` forces one.
+  Like the agents, actors.mcts writes each search's tree into the last one's buffers
+  (``actors.mcts.tree_reuse``; ``--fresh-tree`` allocates every tree anew). Each
+  row has every round's seconds and the CPU time the host stole from this VM.
 * Acting: moves/s of the MCTS agent playing G games at once
   (``actors.batched_acting``) against one game at a time.
 
     python bench/bench_mcts_model.py [--batch 1 16 64] [--sims 100 800] [--skip-mctx]
         [--mctx-max-work 6400] [--acting-games 16] [--acting-sims 50]
-        [--cpu-runtime auto|default|legacy]
+        [--cpu-runtime auto|default|legacy] [--fresh-tree]
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from actors.mcts.top_k_logsumexp import native_status  # noqa: E402
-from bench.machine import describe  # noqa: E402
+from bench.machine import describe, steal_seconds  # noqa: E402
 
 PRETRAINED = "pretrained/transition_vq_hybrid_cpu_small"
 
@@ -179,12 +182,15 @@ def search_fn(
 
 
 def side_by_side(run, args, alone, params, root_embedding, repeats: int):
-    """``(search seconds, network-alone seconds)`` lists of ``repeats`` rounds, each round
-    timing ``run(*args)`` then every function of ``alone`` (compiled first, untimed)."""
+    """``(search seconds, network-alone seconds, steal seconds)`` lists of ``repeats``
+    rounds, each round timing ``run(*args)`` then every function of ``alone``
+    (compiled first, untimed). Steal is the CPU time the host took from this VM
+    during each round's two timed parts (``bench.machine.steal_seconds``)."""
     for fn in alone:
         jax.block_until_ready(fn(params, root_embedding))
-    walls, nets = [], []
+    walls, nets, steals = [], [], []
     for _ in range(repeats):
+        s0 = steal_seconds()
         t0 = time.perf_counter()
         jax.block_until_ready(run(*args))
         walls.append(time.perf_counter() - t0)
@@ -192,7 +198,8 @@ def side_by_side(run, args, alone, params, root_embedding, repeats: int):
         for fn in alone:
             jax.block_until_ready(fn(params, root_embedding))
         nets.append(time.perf_counter() - t0)
-    return walls, nets
+        steals.append(steal_seconds() - s0)
+    return walls, nets, steals
 
 
 def search_rows(
@@ -243,7 +250,7 @@ def search_rows(
         else:  # the sub-batch sizes the search actually evaluated
             plan = call_plan(out)
         alone = [network_alone_fn(fns, key, size, nd, nc, runtime) for size, nd, nc in plan]
-        walls, nets = side_by_side(run, args, alone, bundle.params, root.embedding, repeats)
+        walls, nets, steals = side_by_side(run, args, alone, bundle.params, root.embedding, repeats)
         wall, net = statistics.median(walls), statistics.median(nets)
         outside = statistics.median(max(0.0, 1 - n / w) for w, n in zip(walls, nets, strict=True))
         rows.append(
@@ -258,6 +265,9 @@ def search_rows(
                 "outside_network_rounds": [
                     round(max(0.0, 1 - n / w), 3) for w, n in zip(walls, nets, strict=True)
                 ],
+                "search_s_rounds": [round(w, 3) for w in walls],
+                "network_alone_s_rounds": [round(n, 3) for n in nets],
+                "steal_s_rounds": [round(x, 2) for x in steals],
                 "decision_calls": n_dec,
                 "chance_calls": n_ch,
                 "chance_outcomes": None if name == "mctx" else top_k,

@@ -18,3 +18,15 @@ def describe() -> str:
         pass
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, load1 {load:.2f}"
+
+
+def steal_seconds() -> float:
+    """CPU time this virtual machine's vCPUs have lost to the hypervisor since boot
+    (``steal`` of ``/proc/stat``, summed over CPUs, in seconds); NaN where unknown.
+    The difference over a timed segment says how much of it other guests took."""
+    try:
+        with open("/proc/stat", encoding="utf-8") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
