@@ -11,7 +11,8 @@ time per simulation: traversal, expansion gathers and buckets, child slots, node
 writes, backup, tree allocation. Tree shapes differ from the real network's (other
 values and priors); the call plan is printed.
 
-    python bench/bench_mcts_machinery.py [--batch 16 64] [--sims 800] [--repeats 5] [--fresh-tree]
+    python bench/bench_mcts_machinery.py [--batch 16 64] [--sims 800] [--repeats 5]
+        [--fresh-tree] [--no-huge-pages]
 """
 
 from __future__ import annotations
@@ -72,7 +73,7 @@ class StandInFns:
 
 
 def machinery_row(
-    bundle, fns, batch: int, sims: int, repeats: int, reuse_tree: bool = True
+    bundle, fns, batch: int, sims: int, repeats: int, reuse_tree: bool = True, huge_pages=True
 ) -> dict:
     """Search with ``fns`` and the stand-in calls alone, in alternating rounds."""
     from actors import mcts
@@ -86,6 +87,7 @@ def machinery_row(
         sims,
         mcts.stochastic_muzero_policy,
         reuse_tree=reuse_tree,
+        huge_pages=huge_pages,
         chance_mode="neutral",
         dirichlet_fraction=0.0,
     )
@@ -107,7 +109,7 @@ def machinery_row(
         "steal_s_rounds": [round(x, 2) for x in steals],
         "call_plan": plan,
         "xla_runtime": runtime,
-        "tree": "reused" if reuse_tree else "fresh",
+        "tree": ("reused" + (", huge pages" if huge_pages else "")) if reuse_tree else "fresh",
     }
 
 
@@ -121,6 +123,7 @@ def main(argv=None):
         action="store_true",
         help="allocate every tree anew instead of reusing the last one's buffers",
     )
+    p.add_argument("--no-huge-pages", action="store_true", help="keep a reused tree on 4 KB pages")
     args = p.parse_args(argv)
     for name in ("batch", "sims"):
         bad = [v for v in getattr(args, name) if v < 1]
@@ -136,7 +139,17 @@ def main(argv=None):
     rows = []
     for sims in args.sims:
         for batch in args.batch:
-            rows.append(machinery_row(bundle, fns, batch, sims, args.repeats, not args.fresh_tree))
+            rows.append(
+                machinery_row(
+                    bundle,
+                    fns,
+                    batch,
+                    sims,
+                    args.repeats,
+                    not args.fresh_tree,
+                    not args.no_huge_pages,
+                )
+            )
             print(json.dumps(rows[-1]), flush=True)
     return rows
 

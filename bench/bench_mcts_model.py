@@ -143,14 +143,20 @@ def run_header(source: str) -> dict:
 
 
 def search_fn(
-    fns, sims: int, policy=None, runtime: str | None = None, reuse_tree: bool = True, **extra
+    fns,
+    sims: int,
+    policy=None,
+    runtime: str | None = None,
+    reuse_tree: bool = True,
+    huge_pages: bool = True,
+    **extra,
 ):
     """Compiled ``(params, key, prior, value, root state, invalid) -> policy output`` of
     ``policy`` (default ``actors.mcts.stochastic_muzero_policy``; or mctx's) over the
     bundle's stochastic fns ``fns`` with ``sims`` simulations and ``extra`` options, on
     XLA runtime ``runtime`` (None: ``actors.mcts.xla_runtime``'s choice for B). With
     ``reuse_tree`` (actors.mcts only) each call writes its tree into the last one's
-    buffers, as the agents do (``actors.mcts.tree_reuse``)."""
+    buffers, as the agents do (``actors.mcts.tree_reuse``; ``huge_pages`` as there)."""
     from actors import mcts
     from actors.mcts import tree_reuse, xla_runtime
 
@@ -177,7 +183,9 @@ def search_fn(
 
     batch_of = lambda *args: args[5].shape[0]  # noqa: E731
     if ours and reuse_tree:
-        return tree_reuse.ReusedTreeSearch(run, batch_of=batch_of, runtime=runtime)
+        return tree_reuse.ReusedTreeSearch(
+            run, batch_of=batch_of, runtime=runtime, huge_pages=huge_pages
+        )
     return xla_runtime.BatchJit(run, batch_of=batch_of, runtime=runtime)
 
 

@@ -16,7 +16,9 @@ play many games at once.
   ``actors.mcts.muzero_policy`` for the MuZero paths. The final move is the most
   visited action; with ``sample_moves=N`` the agent's first N moves are sampled
   from the actions with N(a) > 0.01 N_max, proportionally to N(a) (the paper's
-  stochastic policy for games between learned agents).
+  stochastic policy for games between learned agents). Each search writes its
+  tree into the last one's buffers (``actors.mcts.tree_reuse``), so the agent
+  holds one tree between moves (``B x (simulations + 1)`` state embeddings).
 """
 
 from __future__ import annotations

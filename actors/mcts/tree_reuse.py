@@ -5,8 +5,10 @@ B = 64, 800 simulations, 8x8x64 f32 states). Allocated anew, it is mapped,
 zero-filled and faulted in page by page every search. :class:`ReusedTreeSearch`
 donates the last search's ``search_tree`` as the next one's ``tree_workspace``
 (:func:`actors.mcts.stochastic_muzero_policy`), so XLA writes into it in place:
-same results, 1.04x at B = 64 / 800 on the 2-core CPU host (BENCHMARKS.md, "MCTS
-search", session 14).
+same results. On Linux CPUs a new workspace's embedding buffers are moved onto 2 MB
+pages once (:mod:`actors.mcts.huge_pages`); the searches then keep them. At B = 64 /
+800 on the 2-core CPU host: 1.03x a fresh tree per search on 4 KB pages, 1.09x on
+huge pages (``bench/bench_tree_reuse.py``; BENCHMARKS.md, "MCTS search", session 14).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from actors.mcts import huge_pages as huge_pages_lib
 from actors.mcts import tree as tree_lib
 from actors.mcts import xla_runtime
 
@@ -40,8 +43,10 @@ class ReusedTreeSearch:
     held: a caller alternating batch sizes allocates each time, as without reuse.
 
     ``batch_of(*args) -> int`` reads the number of roots (``args`` without the
-    workspace); ``runtime`` / ``legacy_min_batch`` as in ``BatchJit``. Inside a
-    trace it is ``fn(*args, None)`` (no reuse).
+    workspace); ``runtime`` / ``legacy_min_batch`` as in ``BatchJit``. With
+    ``huge_pages`` a new workspace's embedding buffers go onto transparent huge
+    pages (``huge_page_bytes`` counts the bytes moved). Inside a trace it is
+    ``fn(*args, None)`` (no reuse).
     """
 
     def __init__(
@@ -50,8 +55,11 @@ class ReusedTreeSearch:
         batch_of: Callable[..., int],
         legacy_min_batch: int = xla_runtime.LEGACY_MIN_BATCH,
         runtime: str | None = None,
+        huge_pages: bool = True,
     ):
         self._fn = fn
+        self._huge_pages = huge_pages
+        self.huge_page_bytes = 0
         self._search = xla_runtime.BatchJit(
             fn,
             batch_of=lambda *args: batch_of(*args[:-1]),
@@ -77,7 +85,12 @@ class ReusedTreeSearch:
         if last is not None and tree_lib.same_structure(last, spec):
             if not any(x.is_deleted() for x in jax.tree_util.tree_leaves(last)):
                 return last
-        return _zeros(spec)
+        workspace = _zeros(spec)
+        if self._huge_pages:
+            buffers = (workspace.embeddings, workspace.afterstate_embeddings)
+            for x in jax.tree_util.tree_leaves(buffers):
+                self.huge_page_bytes += huge_pages_lib.back_with_huge_pages(x)
+        return workspace
 
     def __call__(self, *args):
         if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(args)):
