@@ -281,6 +281,7 @@ def search_rows(
                 "chance_outcomes": None if name == "mctx" else top_k,
                 "xla_runtime": runtime,
                 "tree": "reused" if name == "actors.mcts" and reuse_tree else "fresh",
+                "huge_page_mb": round(getattr(run, "huge_page_bytes", 0) / 2**20, 1),
             }
         )
         print(json.dumps(rows[-1]), flush=True)

@@ -20,6 +20,7 @@ HUGE_PAGE = 2 << 20
 MADV_HUGEPAGE = 14
 MADV_COLLAPSE = 25
 ENV_SWITCH = "VQM_HUGE_PAGES"
+COLLAPSE_CHUNK = 32 * HUGE_PAGE  # collapsed (and retried once) 64 MB at a time
 
 
 def _madvise():
@@ -43,7 +44,8 @@ def enabled() -> bool:
 def back_with_huge_pages(x: jax.Array) -> int:
     """Moves the 2 MB-aligned interior of CPU array ``x``'s buffer onto transparent
     huge pages: ``MADV_HUGEPAGE`` (later faults and khugepaged) then
-    ``MADV_COLLAPSE`` (now).
+    ``MADV_COLLAPSE`` (now, 64 MB at a time; chunks the kernel refuses twice stay
+    on 4 KB pages until khugepaged gets to them).
 
     Returns:
       Bytes collapsed onto huge pages; 0 when disabled, ``x`` is not one CPU
@@ -64,4 +66,9 @@ def back_with_huge_pages(x: jax.Array) -> int:
     if hi <= lo:
         return 0
     madvise(lo, hi - lo, MADV_HUGEPAGE)
-    return hi - lo if madvise(lo, hi - lo, MADV_COLLAPSE) == 0 else 0
+    moved = 0
+    for start in range(lo, hi, COLLAPSE_CHUNK):  # a refused chunk does not void the rest
+        size = min(COLLAPSE_CHUNK, hi - start)
+        if any(madvise(start, size, MADV_COLLAPSE) == 0 for _ in range(2)):
+            moved += size
+    return moved
