@@ -86,6 +86,21 @@ def random_stochastic_model(seed: int, num_states=6, num_actions=4, num_chance=3
     )
 
 
+def two_buffer_fns(model: TabularStochasticModel, extra_width: int = 2):
+    """``model``'s ``(decision_fn, chance_fn)`` with afterstates ``{"id": [B] int32,
+    "extra": [B, extra_width] ones}``: a structure unlike the state's, so a search
+    keeps two embedding buffers (and ``extra_width`` sets the second one's size)."""
+
+    def decision_fn(params, key, action, state):
+        out, after = model.decision_fn(params, key, action, state)
+        return out, {"id": after, "extra": jnp.ones((after.shape[0], extra_width))}
+
+    def chance_fn(params, key, code, after):
+        return model.chance_fn(params, key, code, after["id"])
+
+    return decision_fn, chance_fn
+
+
 def one_step_chance_model(probs: np.ndarray, leaf_values: np.ndarray) -> TabularStochasticModel:
     """Root -> action a -> code k -> absorbing state with value ``leaf_values[a, k]``.
 

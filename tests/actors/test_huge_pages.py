@@ -57,14 +57,8 @@ def test_small_buffers_and_the_off_switch_move_nothing(monkeypatch):
 
 def test_a_reused_tree_on_huge_pages_gives_the_fresh_trees_search():
     model = toy_models.random_stochastic_model(seed=3, num_states=7, num_actions=4, num_chance=3)
-    width = 16384  # 64 KB afterstate rows: a 6.5 MB buffer for 4 roots x 25 nodes
-
-    def dec(params, key, action, state):
-        out, after = model.decision_fn(params, key, action, state)
-        return out, {"id": after, "wide": jnp.ones((after.shape[0], width))}
-
-    def cha(params, key, code, after):
-        return model.chance_fn(params, key, code, after["id"])
+    # 64 KB afterstate rows: a 6.5 MB second buffer for 4 roots x 25 nodes
+    dec, cha = toy_models.two_buffer_fns(model, extra_width=16384)
 
     def search(key, ids, tree_workspace):
         root = model.root(ids)

@@ -85,24 +85,10 @@ def test_compact_root_and_top_k_slots():
                 assert actions[2] == -1
 
 
-def _two_buffer_fns(model):
-    """``model``'s recurrent fns with afterstates ``{"id", "extra"}``: a structure
-    unlike the state's, so the tree keeps two embedding buffers."""
-
-    def dec(params, key, action, state):
-        out, after = model.decision_fn(params, key, action, state)
-        return out, {"id": after, "extra": jnp.ones((after.shape[0], 2))}
-
-    def cha(params, key, code, after):
-        return model.chance_fn(params, key, code, after["id"])
-
-    return dec, cha
-
-
 def test_different_afterstate_structure_uses_two_buffers():
     model = toy_models.random_stochastic_model(seed=4)
 
-    dec, cha = _two_buffer_fns(model)
+    dec, cha = toy_models.two_buffer_fns(model)
     out = jax.jit(lambda root, key: mcts.stochastic_muzero_policy(None, key, root, dec, cha, 20))(
         model.root(jnp.zeros(3, jnp.int32)), jax.random.PRNGKey(0)
     )
@@ -115,7 +101,7 @@ def test_two_buffer_search_matches_the_one_buffer_search_node_for_node():
     ``afterstate_embeddings`` at chance nodes; the search itself is unchanged."""
     model = toy_models.random_stochastic_model(seed=4)
 
-    dec, cha = _two_buffer_fns(model)
+    dec, cha = toy_models.two_buffer_fns(model)
     root = model.root(jnp.array([0, 1, 2, 3], jnp.int32))
     search = jax.jit(
         lambda d, c: mcts.stochastic_muzero_policy(

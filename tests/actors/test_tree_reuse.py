@@ -26,17 +26,6 @@ def _scribble(tree, rng, num_ids):
     )
 
 
-def _two_buffer_fns(model):
-    def dec(params, key, action, state):
-        out, after = model.decision_fn(params, key, action, state)
-        return out, {"id": after, "extra": jnp.ones((after.shape[0], 2))}
-
-    def cha(params, key, code, after):
-        return model.chance_fn(params, key, code, after["id"])
-
-    return dec, cha
-
-
 def _assert_same_search(a, b):
     np.testing.assert_array_equal(a.visit_counts, b.visit_counts)
     np.testing.assert_array_equal(a.qvalues, b.qvalues)
@@ -49,7 +38,9 @@ def _assert_same_search(a, b):
 @pytest.mark.parametrize("two_buffers", [False, True])
 def test_a_scribbled_workspace_gives_the_fresh_trees_search(two_buffers):
     model = toy_models.random_stochastic_model(seed=7, num_states=9, num_actions=5, num_chance=3)
-    dec, cha = _two_buffer_fns(model) if two_buffers else (model.decision_fn, model.chance_fn)
+    dec, cha = (
+        toy_models.two_buffer_fns(model) if two_buffers else (model.decision_fn, model.chance_fn)
+    )
     roots = model.root(jnp.array([0, 3, 5, 8, 1, 2], jnp.int32))
 
     @jax.jit
@@ -113,7 +104,7 @@ def test_a_workspace_that_does_not_fit_is_refused_by_name():
         run(9, small)
     with pytest.raises(ValueError, match="tree_workspace must be the search_tree"):
         run(8, {"embeddings": small.embeddings})
-    dec, cha = _two_buffer_fns(model)
+    dec, cha = toy_models.two_buffer_fns(model)
     with pytest.raises(ValueError, match="does not fit this search"):
         mcts.stochastic_muzero_policy(
             None, jax.random.PRNGKey(0), roots, dec, cha, 8, tree_workspace=small
