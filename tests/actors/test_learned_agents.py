@@ -56,13 +56,12 @@ def test_vq_mcts_agent_plays_and_reports_visits(hybrid_ckpt, mode):
     assert rec.pgn.headers["Termination"] in ("ply_cap", "checkmate", "stalemate")
 
 
-@pytest.mark.parametrize("kind", ["vq_hybrid", "muzero"])
-def test_mcts_agent_reuses_its_last_tree_with_unchanged_results(kind, hybrid_ckpt, muzero_ckpt):
+def test_mcts_agent_reuses_its_last_tree_with_unchanged_results(hybrid_ckpt):
     """The second search writes into the first one's tree (same padded batch size); an
     agent whose first search had another batch size starts that search on a fresh tree.
-    Both second searches use the same key, so they must agree exactly."""
-    ckpt = hybrid_ckpt if kind == "vq_hybrid" else muzero_ckpt
-    spec = f"{kind},checkpoint={ckpt},simulations=8,seed=5"
+    Both second searches use the same key, so they must agree exactly. (MuZero agents
+    share the code path; ``muzero_policy``'s workspace is tested on a toy game.)"""
+    spec = f"vq_hybrid,checkpoint={hybrid_ckpt},simulations=8,seed=5"
     opened = chess.Board()
     opened.push_san("e4")
     reusing, fresh = make_agent(spec), make_agent(spec)
