@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from networks import chess_state
-from networks.residual import ResidualStack
+from networks.residual import ResidualStack, check_block_kind
 
 CODE_HEADS = ("factorised", "joint")
 
@@ -50,6 +50,8 @@ class TransitionModelSpec:
       codebook_size: K codes per codebook.
       code_head: "factorised" (one softmax per codebook) or "joint" (K**M).
       global_pooling: residual blocks also mix a pooled summary (see residual.py).
+      trunk_block: block kind of the representation and prediction stacks (the
+        trunk, ``networks.residual.BLOCK_KINDS``); g and g' stay "bottleneck".
     """
 
     hidden: int = 64
@@ -63,8 +65,10 @@ class TransitionModelSpec:
     codebook_size: int = 64
     code_head: str = "factorised"
     global_pooling: bool = True
+    trunk_block: str = "bottleneck"
 
     def __post_init__(self):
+        check_block_kind(self.trunk_block)
         if self.code_head not in CODE_HEADS:
             raise ValueError(f"code_head must be one of {CODE_HEADS}, got {self.code_head!r}")
         if self.num_codebooks < 0 or (self.num_codebooks and self.codebook_size < 2):
@@ -196,7 +200,9 @@ class TransitionModel(nn.Module):
         s = self.spec
         self.repr_in = nn.Conv(s.hidden, (3, 3), padding="SAME", name="repr_in")
         self.repr_fields = nn.Dense(s.hidden, name="repr_fields")
-        self.repr_stack = ResidualStack(s.repr_blocks, s.hidden, s.bottleneck, s.global_pooling)
+        self.repr_stack = ResidualStack(
+            s.repr_blocks, s.hidden, s.bottleneck, s.global_pooling, s.trunk_block
+        )
         self.action_in = nn.Conv(s.hidden, (3, 3), padding="SAME", name="action_in")
         self.action_stack = ResidualStack(s.action_blocks, s.hidden, s.bottleneck, s.global_pooling)
         self.action_norm = nn.LayerNorm(name="action_norm")
@@ -208,7 +214,9 @@ class TransitionModel(nn.Module):
             self.code_in = nn.Conv(s.hidden, (3, 3), padding="SAME", name="code_in")
             self.code_stack = ResidualStack(s.code_blocks, s.hidden, s.bottleneck, s.global_pooling)
             self.code_norm = nn.LayerNorm(name="code_norm")
-        self.pred_stack = ResidualStack(s.pred_blocks, s.hidden, s.bottleneck, s.global_pooling)
+        self.pred_stack = ResidualStack(
+            s.pred_blocks, s.hidden, s.bottleneck, s.global_pooling, s.trunk_block
+        )
         self.heads = _Heads(s)
         self.repr_norm = nn.LayerNorm(name="repr_norm")
 
@@ -235,6 +243,13 @@ class TransitionModel(nn.Module):
     def predict(self, state: jax.Array) -> dict[str, jax.Array]:
         """f + heads: state -> dict of head outputs (see module docstring)."""
         return self.heads(self.pred_stack(state))
+
+    def evaluate_position(self, obs: jax.Array) -> dict[str, jax.Array]:
+        """The trunk alone, ``predict(represent(obs))``: int32 [B, 72] -> head outputs.
+
+        ``init`` with ``method="evaluate_position"`` creates only the trunk's
+        parameters (representation, prediction stack, heads)."""
+        return self.predict(self.represent(obs))
 
     def __call__(self, obs: jax.Array, action: jax.Array, codes: jax.Array | None = None):
         """Touches every parameter once (for ``init``): one action and one code step."""

@@ -25,6 +25,11 @@
 7. ``ckpt.maybe_save(step, state)`` (every ``checkpoint_every`` steps); at the
    end a final save (unless that step is saved already), then everything is
    closed and the final state returned.
+8. The loop also ends early, after a final save, when SIGTERM arrives (main
+   thread only) or when ``config.max_train_seconds`` > 0 and the run has used
+   that many seconds of ``config.budget_clock`` ("wall" or "process" CPU
+   seconds), counted across resumes in ``workdir/budget.json``
+   (``learners.common.budget``).
 
 A run stopped after any step and restarted continues from its latest checkpoint
 with the same state, so if ``train_step`` is a pure function of (state, batch)
@@ -34,7 +39,8 @@ and the caller's windows start afresh).
 
 Config fields read: ``num_steps`` (unless ``num_steps`` is passed), ``log_every``,
 ``eval_every``, ``checkpoint_every``, ``keep_checkpoints``, ``tensorboard``
-(only with a ``workdir``) and ``prefetch`` (optional, 0 / absent: no prefetching).
+(only with a ``workdir``), ``prefetch`` (optional, 0 / absent: no prefetching),
+``max_train_seconds`` and ``budget_clock`` (optional; need a ``workdir``).
 """
 
 from __future__ import annotations
@@ -46,13 +52,21 @@ from typing import Any
 import jax
 import numpy as np
 
+from learners.common.budget import StopOnSigterm, TrainingBudget
 from learners.common.checkpointing import Checkpointer, write_json
 from learners.common.loop import Prefetcher, StepTimer, WindowedUsage
 from learners.common.summary import SummaryWriter
 
 Batch = Mapping[str, Any]
 Metrics = Mapping[str, Any]
-TIMING_KEYS = ("steps_per_sec", "data_wait_fraction", "samples_per_sec")
+TIMING_KEYS = (
+    "steps_per_sec",
+    "data_wait_fraction",
+    "samples_per_sec",
+    "flops_per_sec",
+    "flop_utilisation",
+    "budget_seconds",
+)
 
 
 def timing_note(scalars: Mapping[str, float], elapsed: float) -> str:
@@ -100,6 +114,7 @@ def run_training(
     format_eval: Callable[[int, Mapping[str, float]], str] | None = default_eval_line,
     on_fresh_start: Callable[[Any], Any] | None = None,
     samples_per_step: int | None = None,
+    flops_per_step: float | None = None,
     config_snapshot: Mapping[str, Any] | None = None,
 ):
     """Trains from the latest checkpoint of ``workdir`` up to ``num_steps``; returns the state.
@@ -132,6 +147,8 @@ def run_training(
       on_fresh_start: ``state -> state`` when no checkpoint was restored (e.g. a
         warm start from another run).
       samples_per_step: batch size; adds ``samples_per_sec`` when given.
+      flops_per_step: FLOPs of one train step; adds ``flops_per_sec`` and, with
+        ``config.peak_flops``, ``flop_utilisation`` (fraction of that peak).
       config_snapshot: what ``config.json`` holds (default ``config.to_dict()``).
     """
     if make_valid_batches is not None and evaluate is None:
@@ -146,6 +163,7 @@ def run_training(
         snapshot = c.to_dict() if config_snapshot is None else config_snapshot
         write_json(f"{workdir}/config.json", snapshot)
     iterator = None
+    stop = StopOnSigterm()  # before any data thread starts
     try:
         start = ckpt.latest_step() if ckpt is not None else None
         start = 0 if start is None else int(start)
@@ -163,6 +181,10 @@ def run_training(
             state = on_fresh_start(state)
         sums: dict[str, Any] = {}
         step = int(state.step)
+        max_seconds = float(c.get("max_train_seconds", 0.0) or 0.0)
+        budget = None
+        if workdir and max_seconds > 0:
+            budget = TrainingBudget(workdir, c.get("budget_clock", "wall"), step)
         t_log = time.time()
         while step < num_steps:
             if batch is None:
@@ -184,6 +206,12 @@ def run_training(
                 scalars.update(timing)
                 if samples_per_step is not None:
                     scalars["samples_per_sec"] = timing["steps_per_sec"] * samples_per_step
+                if flops_per_step:
+                    scalars["flops_per_sec"] = timing["steps_per_sec"] * flops_per_step
+                    if c.get("peak_flops", 0):
+                        scalars["flop_utilisation"] = scalars["flops_per_sec"] / c.peak_flops
+                if budget is not None:
+                    scalars["budget_seconds"] = budget.used()
                 timer.reset()
                 if writer is not None:
                     writer.scalars(step, scalars, prefix="train/")
@@ -198,11 +226,24 @@ def run_training(
                 if log_fn and format_eval is not None:
                     log_fn(format_eval(step, v))
                 timer.exclude(time.perf_counter() - t0)  # keep eval out of steps/s
-            if ckpt is not None:
-                ckpt.maybe_save(step, state)
+            if ckpt is not None and ckpt.maybe_save(step, state) and budget is not None:
+                budget.record(step)
+            if budget is not None and budget.used() > max_seconds:
+                if log_fn:
+                    log_fn(
+                        f"{budget.clock_name} budget of {max_seconds:.0f}s reached at step {step}"
+                    )
+                break
+            if stop.requested:
+                if log_fn:
+                    log_fn(f"SIGTERM: saving step {step} and stopping")
+                break
         if ckpt is not None:
             ckpt.save(step, state)
+            if budget is not None:
+                budget.record(step)
     finally:
+        stop.restore()
         if ckpt is not None:
             ckpt.close()
         if writer is not None:
