@@ -24,6 +24,7 @@ from configs.state_vqvae import SHARED_DATA
 
 def _base() -> ml_collections.ConfigDict:
     c = ml_collections.ConfigDict()
+    c.kind = "trunk"  # how model bundles tell a trunk run from a transition run
     c.seed = 0
     c.batch_size = 256
     c.num_steps = 100_000  # the cosine schedule's length; the budget may stop first

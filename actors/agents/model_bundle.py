@@ -1,7 +1,9 @@
 """A trained transition model, loaded from a learner's workdir, as jitted search functions.
 
 ``ModelBundle.load(path)`` accepts a learner workdir (``config.json`` +
-``checkpoints/<step>``) or one step folder ``.../checkpoints/<step>``. It exposes
+``checkpoints/<step>``) or one step folder ``.../checkpoints/<step>``, of the
+transition learner or of the trunk learner (``learners.trunk``; path "trunk":
+``root`` only, no dynamics, so no search or one-step values). It exposes
 the functions the agents need, all batched over B positions:
 
 * ``root(obs int32 [B, 72]) -> RootFnOutput`` (policy logits [B, 4672], value [B],
@@ -36,6 +38,7 @@ from actors.mcts import (
 )
 from learners.common.checkpointing import Checkpointer
 from learners.transition.learner import TransitionLearner
+from learners.trunk.learner import TrunkLearner
 from networks.chess_state import NUM_ACTIONS
 from networks.transition_model import joint_code_logits, split_joint_code, top_joint_codes
 
@@ -56,6 +59,11 @@ def _find_run(path: str) -> tuple[str, int | None]:
         f"checkpoint {path!r} is neither a learner workdir (with config.json) nor a "
         "step folder WORKDIR/checkpoints/<step>"
     )
+
+
+def is_trunk_config(config) -> bool:
+    """Whether a run's config is the trunk learner's (it has no planning ``path``)."""
+    return config.get("kind") == "trunk" or "path" not in config
 
 
 def dummy_window(config: ml_collections.ConfigDict) -> dict:
@@ -86,8 +94,18 @@ class ModelBundle:
         workdir, step = _find_run(path)
         with open(os.path.join(workdir, "config.json")) as f:
             config = ml_collections.ConfigDict(json.load(f))
-        learner = TransitionLearner(config)
-        target = learner.init(dummy_window(config))
+        if is_trunk_config(config):
+            learner = TrunkLearner(config)
+            target = learner.init(
+                {
+                    "observation": np.zeros((1, 72), np.int32),
+                    "action": np.zeros(1, np.int32),
+                    "value": np.zeros(1, np.float32),
+                }
+            )
+        else:
+            learner = TransitionLearner(config)
+            target = learner.init(dummy_window(config))
         checkpointer = Checkpointer(
             os.path.join(workdir, "checkpoints"), save_every=0, async_save=False
         )

@@ -99,6 +99,11 @@ def _learned(kind: str, expected_paths: tuple[str, ...] | None = None):
                 f"agent spec {spec.text!r}: checkpoint is a {bundle.path!r} model, "
                 f"expected one of {expected_paths}"
             )
+        if kind != "imitation" and bundle.path == "trunk":
+            raise ValueError(
+                f"agent spec {spec.text!r}: checkpoint is a trunk (no dynamics to "
+                "search or unroll with); use imitation"
+            )
         if kind == "imitation":
             return learned.ImitationAgent(bundle, spec.text)
         if kind == "qvalue":

@@ -35,6 +35,7 @@ import optax
 
 from learners.common.checkpointing import Checkpointer
 from learners.common.training import interval_usage, run_training, timing_note
+from learners.common.warm_start import merge_matching
 from networks.state_vqvae import (
     StateVQVAE,
     StateVQVAEConfig,
@@ -187,24 +188,8 @@ class StateVQVAELearner:
         config, manager_dir = resolve_checkpoint(checkpoint)
         _, source = restore_state(config, manager_dir)
         copied: set[str] = set()
-
-        def merge(tree, src):
-            found = {
-                jax.tree_util.keystr(path): leaf
-                for path, leaf in jax.tree_util.tree_flatten_with_path(src)[0]
-            }
-
-            def take(path, leaf):
-                other = found.get(jax.tree_util.keystr(path))
-                if other is None or np.shape(other) != np.shape(leaf):
-                    return leaf
-                copied.add(jax.tree_util.keystr(path[:2]))
-                return jnp.asarray(other, dtype=jnp.asarray(leaf).dtype)
-
-            return jax.tree_util.tree_map_with_path(take, tree)
-
-        params = merge(state.params, source.params)
-        vq_state = merge(state.vq_state, source.vq_state)
+        params = merge_matching(state.params, source.params, copied)
+        vq_state = merge_matching(state.vq_state, source.vq_state, copied)
         if not copied:
             raise ValueError(f"init_from {checkpoint!r}: no parameter matches this model")
         new = state.replace(params=params, vq_state=vq_state, opt_state=self.optimizer.init(params))

@@ -26,7 +26,9 @@ import optax
 from learners.common.budget import StopOnSigterm, TrainingBudget
 from learners.common.checkpointing import Checkpointer, write_json
 from learners.common.loop import Prefetcher, StepTimer
+from learners.common.runs import checkpoint_step
 from learners.common.summary import SummaryWriter
+from learners.common.warm_start import merge_matching
 from learners.transition import losses, paths
 from networks.transition_model import TransitionModel, TransitionModelSpec
 
@@ -83,6 +85,27 @@ class TransitionLearner:
         )["params"]
         return TrainState(jnp.array(0, jnp.int32), params, self.optimizer.init(params))
 
+    def warm_start(self, state: TrainState, run_dir: str) -> tuple[TrainState, list[str]]:
+        """Copies every parameter of the latest checkpoint of ``run_dir`` (a trunk
+        run, ``learners.trunk``, or another transition run) whose path and shape
+        match; the rest keeps its fresh initialisation. Returns the new state (fresh
+        optimiser state, step 0) and the names of the modules copied from.
+
+        Raises ValueError naming ``run_dir`` when it has no checkpoint or nothing
+        matches."""
+        manager_dir, step = checkpoint_step(run_dir, None, "init_from")
+        raw = Checkpointer(manager_dir, 0, async_save=False)
+        try:
+            source = raw.restore_raw(step)
+        finally:
+            raw.close()
+        copied: set[str] = set()
+        params = merge_matching(state.params, source["params"], copied)
+        if not copied:
+            raise ValueError(f"init_from {run_dir!r}: no parameter matches this model")
+        names = sorted({c.split("]")[0].strip("['") for c in copied})
+        return TrainState(state.step, params, self.optimizer.init(params)), names
+
     def _loss(self, params, batch):
         return losses.loss_and_metrics(
             self.network,
@@ -135,6 +158,9 @@ class TransitionLearner:
         window = next(first)
         state, resumed = checkpointer.restore_or(self.init(window))
         start = int(state.step)
+        if not resumed and cfg.get("init_from"):
+            state, copied = self.warm_start(state, cfg.init_from)
+            log.info("warm start from %s: copied %s", cfg.init_from, ", ".join(copied))
         if resumed:
             log.info("resumed from step %d in %s", start, workdir)
             first = make_iterator(start)

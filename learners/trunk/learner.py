@@ -57,6 +57,8 @@ def device_batch(batch: Mapping[str, np.ndarray]) -> dict[str, jax.Array]:
 class TrunkLearner:
     """Model + optimiser + jitted train / eval steps of the trunk."""
 
+    path = "trunk"  # what an agent's model bundle reports: no dynamics to search with
+
     def __init__(self, config: ml_collections.ConfigDict):
         if config.model.num_codebooks:
             raise ValueError("the trunk has no code head: set model.num_codebooks = 0")
