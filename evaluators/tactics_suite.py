@@ -14,7 +14,9 @@ game and ply) and ``c0`` (the theme). Themes:
   else the position is dropped as too easy). Candidates are
   the positions 3 plies before a game's final checkmate and positions where the
   mover has a checking move, sampled.
-* ``material``: Stockfish at ``--nodes`` nodes (multipv 2) rates the best move
+* ``material``: candidates are positions with a capture of an undefended piece
+  or of a piece worth more than the capturer, and 1% of the others. Stockfish
+  at ``--nodes`` nodes (multipv 2) rates the best move
   at least ``--margin`` centipawns above the second and at least ``--margin``
   for the mover, not as a mate, and its principal variation (``--pv_plies``
   plies) wins at least ``--min_gain`` pawns of material (P 1, N 3, B 3, R 5,
@@ -52,6 +54,21 @@ def material(board: chess.Board, color: chess.Color) -> int:
             len(board.pieces(piece_type, color)) - len(board.pieces(piece_type, not color))
         )
     return total
+
+
+def has_winning_capture(board: chess.Board) -> bool:
+    """A cheap filter for material candidates: some capture takes a piece that is
+    undefended or worth more than the capturer."""
+    for move in board.generate_legal_captures():
+        victim = board.piece_type_at(move.to_square)
+        if victim is None:  # en passant
+            continue
+        attacker = board.piece_type_at(move.from_square)
+        if PIECE_VALUES.get(victim, 0) > PIECE_VALUES.get(attacker, 100):
+            return True
+        if not board.is_attacked_by(not board.turn, move.to_square):
+            return True
+    return False
 
 
 def mating_moves(board: chess.Board) -> list[chess.Move]:
@@ -140,13 +157,13 @@ def positions_of(paths: Sequence[str], min_ply: int) -> Iterator[tuple[str, ches
 def build(
     paths: Sequence[str],
     counts: dict[str, int],
-    nodes: int = 200_000,
+    nodes: int = 50_000,
     margin: int = 200,
     min_gain: int = 2,
     pv_plies: int = 6,
     min_ply: int = 8,
     check_rate: float = 0.05,
-    material_rate: float = 0.05,
+    material_rate: float = 0.01,
     seed: int = 0,
     stockfish: str | None = None,
     log=print,
@@ -177,9 +194,11 @@ def build(
             log(f"{theme}: {len(found[theme])} of {counts.get(theme, 0)}")
 
     try:
-        for source, board, before_mate in positions_of(paths, min_ply):
+        for scanned, (source, board, before_mate) in enumerate(positions_of(paths, min_ply)):
             if all(full(t) for t in THEMES):
                 break
+            if scanned % 20_000 == 0:
+                log(f"{scanned} positions: " + ", ".join(f"{t} {len(found[t])}" for t in THEMES))
             mates = mating_moves(board)
             if mates:
                 if not full("mate1"):
@@ -195,7 +214,8 @@ def build(
                     if 0 < len(moves) <= MAX_MATE2_MOVES:
                         add("mate2", source, board, moves)
                         continue
-            if not full("material") and rng.random() < material_rate:
+            candidate = has_winning_capture(board) or rng.random() < material_rate
+            if not full("material") and candidate:
                 move = wins_material(engine, board, nodes, margin, min_gain, pv_plies)
                 if move is not None:
                     add("material", source, board, [move])
@@ -214,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mate1", type=int, default=200)
     p.add_argument("--mate2", type=int, default=100)
     p.add_argument("--material", type=int, default=200)
-    p.add_argument("--nodes", type=int, default=200_000, help="Stockfish nodes (material)")
+    p.add_argument("--nodes", type=int, default=50_000, help="Stockfish nodes (material)")
     p.add_argument("--margin", type=int, default=200, help="centipawns best over second")
     p.add_argument("--min_gain", type=int, default=2, help="pawns of material won")
     p.add_argument("--pv_plies", type=int, default=6)

@@ -19,6 +19,9 @@ import time
 from learners.common.checkpointing import write_json
 
 
+CLOCKS = {"wall": time.time, "process": time.process_time}
+
+
 class TrainingBudget:
     """Training seconds used by a run across resumes (``WORKDIR/budget.json``).
 
@@ -29,10 +32,10 @@ class TrainingBudget:
     """
 
     def __init__(self, workdir: str, clock: str, start_step: int, clock_fn=None):
-        if clock not in ("wall", "process"):
+        if clock not in CLOCKS:
             raise ValueError(f"budget_clock must be 'wall' or 'process', got {clock!r}")
         self.clock_name = clock
-        self._clock = clock_fn or (time.process_time if clock == "process" else time.time)
+        self._clock = clock_fn or CLOCKS[clock]
         self._path = os.path.join(workdir, "budget.json")
         self._prior = 0.0
         if start_step and os.path.exists(self._path):

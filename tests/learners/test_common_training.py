@@ -10,6 +10,7 @@ import ml_collections
 import numpy as np
 import pytest
 
+import learners.common.budget as budget_lib
 from learners.common.summary import read_jsonl
 from learners.common.training import interval_usage, run_training, timing_note
 
@@ -193,3 +194,54 @@ def test_summary_writer_images_check_their_arrays(tmp_path):
     with pytest.raises(ValueError, match="'flat'"):
         writer.images(0, {"flat": np.zeros((4, 5), np.uint8)})
     writer.close()
+
+
+def test_budget_stops_saves_and_carries_across_resumes(tmp_path, monkeypatch):
+    now = [0.0]
+
+    @jax.jit
+    def step(state, batch):
+        return train_step(state, batch)
+
+    def ticking(state, batch):
+        now[0] += 10.0  # each step costs 10 "seconds" of the fake wall clock
+        return step(state, batch)
+
+    c = toy_config(num_steps=100, eval_every=1000, max_train_seconds=35.0, budget_clock="wall")
+    lines = []
+    monkeypatch.setitem(budget_lib.CLOCKS, "wall", lambda: now[0])
+    state = run_training(c, init, ticking, batches, str(tmp_path), log_fn=lines.append)
+    assert int(state.step) == 4  # 40 s > 35 s after the 4th step
+    assert any("budget of 35s reached at step 4" in ln for ln in lines)
+    saved = json.loads((tmp_path / "budget.json").read_text())
+    assert saved["seconds_by_step"]["4"] == 40.0
+    assert 4 in [int(s) for s in os.listdir(tmp_path / "checkpoints")]
+    # Resumed, the count goes on from 40 s: one more step and it stops again.
+    c.max_train_seconds = 45.0
+    again = run_training(c, init, ticking, batches, str(tmp_path), log_fn=None)
+    assert int(again.step) == 5
+
+
+def test_sigterm_saves_and_stops(tmp_path):
+    import signal
+
+    def term_at_three(state, batch):
+        new, metrics = train_step(state, batch)
+        if int(new.step) == 3:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return new, metrics
+
+    c = toy_config(num_steps=100, eval_every=1000, checkpoint_every=50)
+    lines = []
+    state = run_training(c, init, term_at_three, batches, str(tmp_path), log_fn=lines.append)
+    assert int(state.step) == 3 and "SIGTERM: saving step 3 and stopping" in lines
+    assert sorted(int(s) for s in os.listdir(tmp_path / "checkpoints")) == [3]
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # handler given back
+
+
+def test_flops_scalars(tmp_path):
+    c = toy_config(num_steps=3, eval_every=1000, peak_flops=1e9)
+    run(c, str(tmp_path), flops_per_step=5e8)
+    rec = [r for r in read_jsonl(str(tmp_path / "metrics.jsonl")) if "train/loss" in r][0]
+    np.testing.assert_allclose(rec["train/flops_per_sec"], 5e8 * rec["train/steps_per_sec"])
+    np.testing.assert_allclose(rec["train/flop_utilisation"], rec["train/flops_per_sec"] / 1e9)
