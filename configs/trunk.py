@@ -65,6 +65,7 @@ def _base() -> ml_collections.ConfigDict:
     c.prefetch = 8
     # Peak FLOP/s of the machine, for the logged utilisation (2 AVX2/FMA cores).
     c.peak_flops = 2.0e11
+    c.log_flops = True  # count a train step's FLOPs once (one extra compile)
     c.data = ml_collections.ConfigDict(
         dict(
             train_pgn=",".join(f"{SHARED_DATA}/train-00{i}.pgn.xz" for i in range(4)),
@@ -90,6 +91,7 @@ def get_config(arg: str = "cpu_6x64") -> ml_collections.ConfigDict:
         c.log_every = c.eval_every = c.checkpoint_every = 10
         c.prefetch = 0
         c.tensorboard = False
+        c.log_flops = False
         c.data.valid_positions = 256
         c.data.valid_game_stride = 1
         c.data.shuffle_buffer = 2_000

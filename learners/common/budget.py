@@ -18,7 +18,6 @@ import time
 
 from learners.common.checkpointing import write_json
 
-
 CLOCKS = {"wall": time.time, "process": time.process_time}
 
 

@@ -53,7 +53,7 @@ def train(config, workdir: str, log_fn=print):
     d = config.data
     train_paths = _paths(d.train_pgn, "train_pgn")
     learner = TrunkLearner(config)
-    buffer = min(d.shuffle_buffer, max(config.batch_size, d.shuffle_buffer))
+    buffer = max(d.shuffle_buffer, config.batch_size)
 
     def make_iterator(start_step: int):
         skip = start_step * config.batch_size + (buffer if start_step else 0)
@@ -73,12 +73,11 @@ def train(config, workdir: str, log_fn=print):
                 _paths(spec, field), d.valid_positions, d.valid_game_stride, seed=config.seed
             )
             sets[name] = positions.batches_of(rows, 1024)
-    probe = next(iter(sets.values()))[0] if sets else None
-    flops = (
-        learner.flops_per_step({k: v[: config.batch_size] for k, v in probe.items()})
-        if probe is not None and len(probe["action"]) >= config.batch_size
-        else None
-    )
+    flops = None
+    if config.get("log_flops", True):
+        # One batch of the first games: shapes and dtypes for XLA's FLOP count.
+        probe = next(positions.PositionStream(train_paths, config.batch_size, config.batch_size))
+        flops = learner.flops_per_step(probe)
     os.makedirs(workdir, exist_ok=True)
     with open(os.path.join(workdir, "flops.json"), "w") as f:
         json.dump({"flops_per_step": flops, "batch_size": config.batch_size}, f)

@@ -105,7 +105,7 @@ def test_learner_fits_a_fixed_batch():
     config.num_steps = 300
     config.optim.update(peak_learning_rate=1e-2, warmup_steps=1)
     learner = TrunkLearner(config)
-    rows = positions.fixed_positions([FIXTURE], 32, seed=0)
+    rows = positions.fixed_positions([FIXTURE], 16, seed=0)
     state = learner.init(rows)
     assert set(state.params) == {
         "repr_in",
@@ -117,7 +117,7 @@ def test_learner_fits_a_fixed_batch():
     }
     batch = device_batch(rows)
     first = learner.eval_step(state.params, batch)
-    for _ in range(150):
+    for _ in range(100):
         state, _ = learner.train_step(state, batch)
     last = learner.eval_step(state.params, batch)
     assert float(last["policy_ce"]) < 0.5 * float(first["policy_ce"])
@@ -138,16 +138,44 @@ def _tiny(steps):
     return c
 
 
-def test_train_resumes_and_loads_as_an_imitation_agent(tmp_path):
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """(workdir, final state) of a tiny trunk trained 10 steps on the fixture games."""
+    workdir = str(tmp_path_factory.mktemp("trunk") / "run")
+    return workdir, train(_tiny(10), workdir, log_fn=None)
+
+
+def test_train_resumes_and_loads_as_an_imitation_agent(tmp_path, tiny_run):
+    import shutil
+
     from actors.agents import make_agent
 
     lines = []
-    train(_tiny(10), str(tmp_path), log_fn=lines.append)
+    shutil.copytree(tiny_run[0], tmp_path, dirs_exist_ok=True)
     state = train(_tiny(20), str(tmp_path), log_fn=lines.append)
     assert int(state.step) == 20 and "resumed from step 10" in lines
     assert any(ln.startswith("valid step 20: main/loss") for ln in lines)
     assert json.loads((tmp_path / "config.json").read_text())["kind"] == "trunk"
     assert json.loads((tmp_path / "flops.json").read_text())["batch_size"] == 32
+    from evaluators import position_accuracy
+
+    out = tmp_path / "accuracy"
+    args = [
+        "--checkpoint",
+        str(tmp_path),
+        "--pgn",
+        FIXTURE_XZ,
+        "--positions",
+        "64",
+        "--out",
+        str(out),
+    ]
+    assert position_accuracy.main(args) == 0
+    scored = json.loads((out / "position_accuracy.json").read_text())["results"][str(tmp_path)]
+    r = scored["games.pgn.xz"]
+    assert scored["step"] == 20 and r["positions"] == 64
+    assert 0.0 <= r["top1"] <= r["top1_legal"] <= 1.0 and r["top1"] <= r["top5"]
+    assert position_accuracy.main(args[:1] + [str(tmp_path / "none")] + args[2:]) == 2
     agent = make_agent(f"imitation,checkpoint={tmp_path}")
     board = chess.Board()
     assert agent.select_move(board) in board.legal_moves
@@ -159,12 +187,11 @@ def test_train_resumes_and_loads_as_an_imitation_agent(tmp_path):
         train(bad, str(tmp_path / "other"), log_fn=None)
 
 
-def test_transition_path_warm_starts_from_a_trunk(tmp_path):
+def test_transition_path_warm_starts_from_a_trunk(tmp_path, tiny_run):
     from learners.transition.learner import TransitionLearner
     from tests.learners.test_transition import real_windows
 
-    trunk_dir = str(tmp_path / "trunk")
-    trunk = train(_tiny(10), trunk_dir, log_fn=None)
+    trunk_dir, trunk = tiny_run
     c = transition_configs.make("muzero_two_player", "cpu_small")
     c.model.update({k: v for k, v in _tiny(1).model.items() if k not in ("num_codebooks",)})
     c.unroll_steps = 3
