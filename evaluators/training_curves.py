@@ -9,6 +9,10 @@ from ``train/budget_seconds`` when the learner logged it (the budget clock, e.g.
 CPU seconds), else from integrating ``log_every / train/steps_per_sec`` over the
 logged intervals (wall seconds of training steps). Writes ``DIR/curves.json``
 and ``DIR/<metric>.png`` (two panels: against steps, against seconds).
+
+Runs whose learners name the metric differently (the trunk logs
+``valid/main/policy_top1``, the transition learner ``valid/root_policy_top1``)
+take ``--run_metric NAME=METRIC``: that run's curve in every panel uses METRIC.
 """
 
 from __future__ import annotations
@@ -71,15 +75,27 @@ def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--run", action="append", required=True, help="NAME=WORKDIR (repeat)")
     p.add_argument("--metric", action="append", default=None, help="default valid/root_policy_top1")
+    p.add_argument(
+        "--run_metric", action="append", default=[], help="NAME=METRIC: this run's own metric"
+    )
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
     metrics = args.metric or ["valid/root_policy_top1"]
+    own_metric = {}
+    for item in args.run_metric:
+        name, sep, metric = item.partition("=")
+        if not sep or not metric:
+            raise ValueError(f"--run_metric {item!r} must be NAME=METRIC")
+        own_metric[name] = metric
     runs = {}
     for item in args.run:
         name, sep, workdir = item.partition("=")
         if not sep:
             raise ValueError(f"--run {item!r} must be NAME=WORKDIR")
         runs[name] = read_metrics(workdir)
+    unknown = sorted(set(own_metric) - set(runs))
+    if unknown:
+        raise ValueError(f"--run_metric names no --run: {', '.join(unknown)}")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -88,7 +104,9 @@ def main(argv: list[str] | None = None) -> dict:
     os.makedirs(args.out, exist_ok=True)
     result = {}
     for metric in metrics:
-        result[metric] = {name: curve(rows, metric) for name, rows in runs.items()}
+        result[metric] = {
+            name: curve(rows, own_metric.get(name, metric)) for name, rows in runs.items()
+        }
         fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
         for name, c in result[metric].items():
             axes[0].plot(c["steps"], c["values"], "o-", ms=3, label=name)

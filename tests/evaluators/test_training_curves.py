@@ -47,3 +47,22 @@ def test_seconds_integrate_steps_per_sec_or_use_the_budget(tmp_path):
         training_curves.main(["--run", f"x={tmp_path / 'nowhere'}", "--out", str(tmp_path)])
     with pytest.raises(ValueError, match="NAME=WORKDIR"):
         training_curves.main(["--run", "justapath", "--out", str(tmp_path)])
+
+
+def test_run_metric_gives_one_run_its_own_metric(tmp_path):
+    _write(
+        tmp_path / "old", [{"step": 10, "train/steps_per_sec": 1.0, "valid/root_policy_top1": 0.2}]
+    )
+    _write(
+        tmp_path / "new", [{"step": 10, "train/steps_per_sec": 1.0, "valid/main/policy_top1": 0.3}]
+    )
+    args = ["--run", f"old={tmp_path / 'old'}", "--run", f"new={tmp_path / 'new'}"]
+    out = training_curves.main(
+        args + ["--run_metric", "new=valid/main/policy_top1", "--out", str(tmp_path / "o")]
+    )
+    curves = out["valid/root_policy_top1"]
+    assert curves["old"]["values"] == [0.2] and curves["new"]["values"] == [0.3]
+    with pytest.raises(ValueError, match="names no --run: other"):
+        training_curves.main(args + ["--run_metric", "other=x", "--out", str(tmp_path / "o")])
+    with pytest.raises(ValueError, match="NAME=METRIC"):
+        training_curves.main(args + ["--run_metric", "new", "--out", str(tmp_path / "o")])
