@@ -10,6 +10,11 @@ Scales:
              control).
   cpu_small  sized for a 2-core CPU: a 64-channel state, 2-block g and g', a
              1-block f; every variant gets the same wall-clock budget.
+  cpu_trunk  cpu_small's g and g' on the pre-trained trunk's representation,
+             f and heads (``configs/trunk.py:cpu_6x64``: 6 basic blocks of 64
+             channels), warm-started from ``pretrained/trunk_cpu_6x64``
+             (``init_from``): every path starts from the same trunk and trains
+             its dynamics with the same budget.
 """
 
 from __future__ import annotations
@@ -17,11 +22,20 @@ from __future__ import annotations
 import ml_collections
 
 PATHS = ("vq_hybrid", "vq_pure", "muzero_two_player", "muzero_single_player")
+SCALES = ("cpu_small", "cpu_trunk", "paper")
+
+
+TRUNK_RUN = "pretrained/trunk_cpu_6x64"
 
 
 def _model(scale: str, path: str) -> ml_collections.ConfigDict:
     uses_codes = path.startswith("vq_")
-    if scale == "paper":
+    if scale == "cpu_trunk":
+        from configs import trunk as trunk_configs
+
+        m = trunk_configs.get_config("cpu_6x64").model.to_dict()
+        m.pop("num_codebooks")
+    elif scale == "paper":
         m = dict(
             hidden=1024,
             bottleneck=256,
@@ -55,6 +69,8 @@ def _model(scale: str, path: str) -> ml_collections.ConfigDict:
 def make(path: str, scale: str, steps: int | None = None) -> ml_collections.ConfigDict:
     if path not in PATHS:
         raise ValueError(f"unknown path {path!r}; expected one of {PATHS}")
+    if scale not in SCALES:
+        raise ValueError(f"unknown scale {scale!r}; expected one of {SCALES}")
     c = ml_collections.ConfigDict()
     c.path = path
     c.scale = scale
@@ -71,6 +87,8 @@ def make(path: str, scale: str, steps: int | None = None) -> ml_collections.Conf
     # "wall": seconds of wall clock; "process": CPU seconds of the learner process
     # (fair between variants trained while the machine is shared).
     c.budget_clock = "wall"
+    # A run dir (trunk or transition) to copy matching parameters from on a fresh start.
+    c.init_from = TRUNK_RUN if scale == "cpu_trunk" else ""
     c.loss = ml_collections.ConfigDict(dict(value_weight=1.0, reward_weight=1.0))
     c.optim = ml_collections.ConfigDict(
         dict(
@@ -105,7 +123,9 @@ def make(path: str, scale: str, steps: int | None = None) -> ml_collections.Conf
 def get_config(arg: str = "vq_hybrid_cpu_small") -> ml_collections.ConfigDict:
     if arg.endswith("_paper600k"):
         return make(arg[: -len("_paper600k")], "paper", steps=600_000)
-    for scale in ("cpu_small", "paper"):
+    for scale in SCALES:
         if arg.endswith("_" + scale):
             return make(arg[: -len(scale) - 1], scale)
-    raise ValueError(f"config {arg!r} must be <path>_cpu_small, <path>_paper or <path>_paper600k")
+    raise ValueError(
+        f"config {arg!r} must be <path>_<scale> ({', '.join(SCALES)}) or <path>_paper600k"
+    )

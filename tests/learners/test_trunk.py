@@ -214,3 +214,32 @@ def test_transition_path_warm_starts_from_a_trunk(tmp_path, tiny_run):
     )
     with pytest.raises(ValueError, match="no checkpoint"):
         learner.warm_start(fresh, str(tmp_path / "nothing"))
+
+
+@pytest.mark.parametrize("path", ["vq_pure", "muzero_two_player"])  # the other two: same code
+def test_cpu_trunk_paths_hold_every_trunk_parameter(path):
+    """Each planning path's cpu_trunk model has the trunk's parameters, same names and
+    shapes, so a warm start from the trunk copies all of it."""
+    from learners.transition.learner import TransitionLearner
+    from tests.learners.test_transition import real_windows
+
+    c = transition_configs.get_config(f"{path}_cpu_trunk")
+    assert c.init_from == transition_configs.TRUNK_RUN
+    m = max(c.model.num_codebooks, 1)
+    window = real_windows(2, 2, num_codebooks=m)
+    path_params = jax.eval_shape(lambda: TransitionLearner(c).init(window)).params
+    rows = positions.fixed_positions([FIXTURE], 2)
+    trunk_params = jax.eval_shape(
+        TrunkLearner(trunk_configs.get_config("cpu_6x64")).init, rows
+    ).params
+    flat_path = {
+        jax.tree_util.keystr(k): v.shape
+        for k, v in jax.tree_util.tree_leaves_with_path(path_params)
+    }
+    flat_trunk = {
+        jax.tree_util.keystr(k): v.shape
+        for k, v in jax.tree_util.tree_leaves_with_path(trunk_params)
+    }
+    assert {k: flat_path.get(k) for k in flat_trunk} == flat_trunk
+    with pytest.raises(ValueError, match="unknown scale"):
+        transition_configs.make(path, "cpu_huge")
