@@ -4,8 +4,10 @@ Each function is a node target ``fn(ctx, **kwargs)`` (``pipeline.program``);
 kwargs are JSON data so the same node runs as a local process or a Ray actor.
 
 * ``replay_server_node``: a Reverb server with the window table; it publishes
-  ``replay.address`` and checkpoints its tables every ``checkpoint_every_s``
-  and when stopped. A restarted server restores the latest checkpoint.
+  ``replay.address``, checkpoints its table soon after the first inserts, then
+  at intervals doubling up to ``checkpoint_every_s``, and when stopped. A
+  restarted server restores the latest checkpoint (a crash loses the inserts
+  since then).
 * ``feeder_node``: streams windows from the TFRecords into the table (one
   shard of the records per feeder worker).
 * ``code_labelling_node``: the Beam labelling job between the stages (skipped
@@ -57,28 +59,57 @@ def replay_server_node(
     data: dict | None = None,
     port: int = 0,
     checkpoint_every_s: float = 60.0,
+    first_checkpoint_s: float = 1.0,
 ) -> None:
-    """Serves the window table until stopped; checkpoints periodically and at exit."""
+    """Serves the window table until stopped, checkpointing it into ``checkpoint_dir``.
+
+    A (re)started node restores the newest complete checkpoint in
+    ``checkpoint_dir`` (Reverb loads the latest sub-folder holding a DONE file;
+    the table comes back with the checkpointed items and table options).
+
+    A checkpoint is written whenever items were inserted since the previous one
+    and its interval has passed: the first interval is ``first_checkpoint_s``,
+    each checkpoint doubles it, up to ``checkpoint_every_s``. A checkpoint
+    writes the whole table, so the early ones, of a small table, are cheap; and
+    a table filled within the first ``checkpoint_every_s`` is on disk long before
+    that. A final checkpoint is written when the node is stopped.
+
+    What a crash (SIGKILL, OOM, a lost host) loses: the inserts since the last
+    completed checkpoint, i.e. at most the last ``checkpoint_every_s`` of
+    inserts (during the initial fill only the last, shorter interval's: at a
+    steady insert rate about half the items at worst), plus those inserted while
+    a checkpoint was in flight (its folder has no DONE file and is ignored;
+    Reverb deletes the previous checkpoint only after writing DONE).
+    """
     import reverb
 
     from pipeline.replay import tables
 
     config = data_config(data)
+    table = config.replay.table
     checkpointer = reverb.checkpointers.DefaultCheckpointer(checkpoint_dir)
     server = reverb.Server(
         [tables.make_window_table(config)], port=port or None, checkpointer=checkpointer
     )
     address = f"{socket.gethostname()}:{server.port}"
     client = reverb.Client(f"localhost:{server.port}")
-    size = client.server_info()[config.replay.table].current_size
-    log.info(
-        "replay server at %s, table %s restored with %d items", address, config.replay.table, size
-    )
+
+    def inserts() -> int:  # inserts since the server started (restored items excluded)
+        return client.server_info()[table].rate_limiter_info.insert_stats.completed
+
+    size = client.server_info()[table].current_size
+    log.info("replay server at %s, table %s restored with %d items", address, table, size)
     ctx.publish(replay_key(ctx.name), address)
     ctx.publish(f"{ctx.name}.restored_size", size)
+    checkpointed = inserts()  # what is in the table now is on disk already
+    interval = min(first_checkpoint_s, checkpoint_every_s)
     try:
-        while not ctx.sleep(checkpoint_every_s):
-            log.info("checkpoint %s", client.checkpoint())
+        while not ctx.sleep(interval):
+            count = inserts()
+            if count != checkpointed:
+                log.info("checkpoint %s", client.checkpoint())
+                checkpointed = count
+                interval = min(2 * interval, checkpoint_every_s)
     finally:
         log.info("final checkpoint %s", client.checkpoint())
         server.stop()
