@@ -41,11 +41,13 @@ def play_games(
     num_games: int,
     agent_colors: Sequence[bool] | None = None,
     max_plies: int | None = 512,
+    fens: Sequence[str | None] | None = None,
 ) -> list[BatchedGame]:
     """Plays ``num_games`` games of ``agent`` against ``opponent`` in lock-step.
 
-    ``agent_colors`` defaults to alternating White / Black. A player that answers
-    an illegal move forfeits that game.
+    ``agent_colors`` defaults to alternating White / Black; ``fens`` gives each
+    game's start position (None: the standard start). A player that answers an
+    illegal move forfeits that game.
     """
     if num_games < 1:
         raise ValueError(f"num_games must be >= 1, got {num_games}")
@@ -56,7 +58,13 @@ def play_games(
     )
     if len(colors) != num_games:
         raise ValueError(f"agent_colors has {len(colors)} entries for {num_games} games")
-    games = [BatchedGame(ChessGame(max_plies=max_plies), c) for c in colors]
+    starts = list(fens) if fens is not None else [None] * num_games
+    if len(starts) != num_games:
+        raise ValueError(f"fens has {len(starts)} entries for {num_games} games")
+    games = [
+        BatchedGame(ChessGame(fen=f, max_plies=max_plies), c)
+        for c, f in zip(colors, starts, strict=True)
+    ]
     for player in (agent, opponent):
         player.new_game()
     while True:
