@@ -1,7 +1,8 @@
 """Agents by name: ``NAME[:ARG][,key=value...]``.
 
 Examples: ``random``, ``random,seed=7``, ``stockfish:0``,
-``stockfish:5,movetime=0.1``, ``stockfish:20,nodes=20000,threads=2,hash=64``.
+``stockfish:5,movetime=0.1``, ``stockfish:20,nodes=20000,threads=2,hash=64``,
+``stockfish:0,elo=1350,nodes=20000`` (UCI_LimitStrength at UCI_Elo 1350).
 Later stages register their learned agents with ``register``.
 """
 
@@ -75,8 +76,12 @@ def _stockfish(spec: AgentSpec, options: dict) -> Agent:
         depth=depth,
         threads=_pop(spec, options, "threads", int, 1),
         hash_mb=_pop(spec, options, "hash", int, 16),
+        uci_elo=_pop(spec, options, "elo", int),
     )
-    return StockfishAgent(config)
+    try:
+        return StockfishAgent(config)
+    except ValueError as e:
+        raise ValueError(f"agent spec {spec.text!r}: {e}") from None
 
 
 def _checkpoint(spec: AgentSpec, options: dict) -> str:
@@ -142,7 +147,8 @@ _FACTORIES: dict[str, tuple[Callable[[AgentSpec, dict], Agent], str]] = {
     "random": (_random, "uniform over legal moves; options: seed"),
     "stockfish": (
         _stockfish,
-        "stockfish:LEVEL (0..20); options: movetime (s), nodes, depth, threads, hash (MiB), path",
+        "stockfish:LEVEL (0..20); options: movetime (s), nodes, depth, threads, hash (MiB), "
+        "path, elo (UCI_LimitStrength at this UCI_Elo, 1350..2850, replaces the level)",
     ),
 }
 

@@ -78,6 +78,13 @@ class StockfishConfig:
       max_restarts_per_move: restarts allowed for one position before giving up.
       start_timeout_s: seconds a (re)started process may take to answer the UCI
         handshake and option commands (generous: a loaded machine is slow).
+      uci_elo: when set, ``UCI_LimitStrength`` with this ``UCI_Elo`` (it replaces
+        the skill level; Stockfish 15.1 accepts 1350..2850, checked when the
+        engine starts). Stockfish 15.1 maps it to a fractional skill level
+        ``((elo - 1346.6) / 143.4) ** (1 / 0.806)``, anchored to CCRL Elo at
+        60+0.6 (``src/search.cpp``): 1350 is level 0.0097, Skill Level 0 in all
+        but name, whose move is fixed once depth 1 is done, so the 1350 holds at
+        any node budget that finishes depth 1 (a few hundred nodes).
     """
 
     path: str | None = None
@@ -90,6 +97,7 @@ class StockfishConfig:
     answer_timeout_s: float = 10.0
     max_restarts_per_move: int = 3
     start_timeout_s: float = 30.0
+    uci_elo: int | None = None
 
     def __post_init__(self):
         if not 0 <= self.skill_level <= 20:
@@ -127,6 +135,19 @@ class StockfishEngine:
                 "Hash": self.config.hash_mb,
             }
         )
+        if self.config.uci_elo is not None:
+            option = self._engine.options.get("UCI_Elo")
+            if option is None or "UCI_LimitStrength" not in self._engine.options:
+                self._kill()
+                raise ValueError(f"{self.path} has no UCI_LimitStrength / UCI_Elo options")
+            if option.min is not None and option.max is not None:
+                if not option.min <= self.config.uci_elo <= option.max:
+                    self._kill()
+                    raise ValueError(
+                        f"UCI_Elo {self.config.uci_elo} is outside {self.path}'s range "
+                        f"{option.min}..{option.max}"
+                    )
+            self._engine.configure({"UCI_LimitStrength": True, "UCI_Elo": self.config.uci_elo})
 
     @property
     def pid(self) -> int | None:
