@@ -65,6 +65,15 @@ def get_config() -> ml_collections.ConfigDict:
             # columns: Reverb-compressed (~3 KB per window); raw: uncompressed bytes
             # (~7-12 KB per window, cheaper sampling; pipeline.replay.item_format)
             "item_format": "columns",
+            # Clients follow a restarted server (pipeline.replay.follow): a sampler
+            # that waited this long for an item checks the registry and the server
+            # and reconnects when it moved or is gone (earlier: every wait_log_s);
+            # one on a live server with enough items gets a new sampler.
+            "sample_timeout_s": 30.0,
+            # While a learner waits (the table below its rate limiter's minimum, or a
+            # lost server) it logs the table's item counts every this many seconds;
+            # feeders check a server that does not confirm inserts as often.
+            "wait_log_s": 10.0,
         }
     )
 

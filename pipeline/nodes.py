@@ -15,6 +15,12 @@ kwargs are JSON data so the same node runs as a local process or a Ray actor.
 * ``learner_node``: one learner stage trained from Reverb batches, resuming from
   its own Orbax checkpoints.
 * ``continuous_evaluator_node`` lives in ``evaluators.continuous``.
+
+Feeders and learners follow a restarted server (``pipeline.replay.follow``): when
+their server stops answering they look ``replay.address`` up again and go on
+with the new server; a bounded feeder refills what a restored table lacks; a
+learner waiting for the table logs its item counts (``replay.sample_timeout_s``,
+``replay.wait_log_s`` in ``configs.data``).
 """
 
 from __future__ import annotations
@@ -125,11 +131,17 @@ def feeder_node(
     seed: int = 0,
     max_items: int | None = None,
 ) -> None:
-    """Feeds windows of ``records`` (a glob) into the replay table until stopped."""
+    """Feeds windows of ``records`` (a glob) into the replay table until stopped.
+
+    The feeder follows a restarted replay node to its new address; a bounded
+    one (``max_items``) stays up after its pass and inserts again what a
+    restored table lacks (``pipeline.replay.feeder.feed_windows``).
+    """
     from pipeline.replay.feeder import feed_windows
 
     config = data_config(data)
-    address = ctx.lookup(replay_key(replay))
+    key = replay_key(replay)
+    address = ctx.lookup(key)
     stop = threading.Event()
 
     def watch():
@@ -148,8 +160,11 @@ def feeder_node(
         seed + 1000 * ctx.attempt,
         stop,
         max_items,
+        lookup_address=lambda: ctx.lookup(key),
+        keep_filled=max_items is not None,
+        wait_log_s=config.replay.get("wait_log_s", 10.0),
     )
-    log.info("feeder %d inserted %d windows", worker_index, inserted)
+    log.info("feeder %d inserted %d items", worker_index, inserted)
     while max_items is not None and not ctx.sleep(1.0):
         pass  # a bounded feeder stays up (as a service) until the program stops
 
@@ -159,12 +174,16 @@ def reverb_iterator(ctx, replay: str, batch_size: int, data: dict | None = None)
     from pipeline.replay.iterators import ReverbBatchIterator
 
     config = data_config(data)
+    key = replay_key(replay)
     return ReverbBatchIterator(
-        ctx.lookup(replay_key(replay)),
+        ctx.lookup(key),
         config.replay.table,
         batch_size,
         prefetch=config.batches.prefetch,
         sampler_threads=config.batches.get("sampler_threads", 2),
+        lookup_address=lambda: ctx.lookup(key),
+        sample_timeout_s=config.replay.get("sample_timeout_s", 30.0),
+        wait_log_s=config.replay.get("wait_log_s", 10.0),
     )
 
 
