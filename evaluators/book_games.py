@@ -31,6 +31,19 @@ from actors.batched_acting import play_games
 from evaluators import openings, statistics
 
 
+def play_pairs(agent, opponent, pairs, max_plies: int | None):
+    """``play_games`` over ``(opening, agent plays White)`` pairs, from each opening's
+    position (``openings.book_pairs``); one finished game per pair."""
+    return play_games(
+        agent,
+        opponent,
+        len(pairs),
+        agent_colors=[white for _, white in pairs],
+        max_plies=max_plies,
+        fens=[opening.board().fen() for opening, _ in pairs],
+    )
+
+
 def run(agent_spec, opponent_spec, book_path, games, batch, max_plies):
     book = openings.read_book(book_path)
     pairs = openings.book_pairs(book, games)
@@ -41,21 +54,14 @@ def run(agent_spec, opponent_spec, book_path, games, batch, max_plies):
     try:
         for start in range(0, games, batch):
             chunk = pairs[start : start + batch]
-            played = play_games(
-                agent,
-                opponent,
-                len(chunk),
-                agent_colors=[white for _, white in chunk],
-                max_plies=max_plies,
-                fens=[opening.board().fen() for opening, _ in chunk],
-            )
+            played = play_pairs(agent, opponent, chunk, max_plies)
             for i, ((opening, white), g) in enumerate(zip(chunk, played, strict=True)):
                 score = g.outcome.score_for(g.agent_color)
                 counts["wins" if score > 0 else "losses" if score < 0 else "draws"] += 1
                 terminations[g.outcome.termination.value] += 1
                 plies += g.game.plies
                 names = (agent_spec, opponent_spec) if white else (opponent_spec, agent_spec)
-                records.append(_game_pgn(g, opening, *names, start + i))
+                records.append(game_pgn(g, opening, *names, start + i))
     finally:
         agent.close()
         opponent.close()
@@ -74,7 +80,7 @@ def run(agent_spec, opponent_spec, book_path, games, batch, max_plies):
     return summary, records
 
 
-def _game_pgn(g, opening, white: str, black: str, index: int) -> chess.pgn.Game:
+def game_pgn(g, opening, white: str, black: str, index: int) -> chess.pgn.Game:
     """The game from its book position (the opening moves in the headers)."""
     start = chess.Board(opening.board().fen())
     pgn = chess.pgn.Game()

@@ -84,10 +84,8 @@ import chess.pgn
 import ml_collections
 
 from actors.agents.registry import available_agents, make_agent, parse_agent_spec
-from actors.batched_acting import play_games
 from configs.loading import apply_overrides, load_config
-from evaluators import openings
-from evaluators.book_games import _game_pgn
+from evaluators import book_games, openings
 from evaluators.ratings import PGN_SCORES, GameResult, fit_ratings
 
 log = logging.getLogger(__name__)
@@ -296,14 +294,7 @@ def play_pairing(
         chunk = pairs[start : min(games, start + batch)]
         try:
             agent, opponent = players.get(a), players.get(b)
-            played = play_games(
-                agent,
-                opponent,
-                len(chunk),
-                agent_colors=[white for _, white in chunk],
-                max_plies=max_plies,
-                fens=[opening.board().fen() for opening, _ in chunk],
-            )
+            played = book_games.play_pairs(agent, opponent, chunk, max_plies)
         except SpecError:
             raise
         except Exception as e:  # noqa: BLE001 - a crash: restart the players, then give up
@@ -318,7 +309,7 @@ def play_pairing(
             continue
         for i, ((opening, white), g) in enumerate(zip(chunk, played, strict=True)):
             names = (a, b) if white else (b, a)
-            pgn = _game_pgn(g, opening, names[0].name, names[1].name, start + i)
+            pgn = book_games.game_pgn(g, opening, names[0].name, names[1].name, start + i)
             pgn.headers["Event"] = event
             pgn.headers["WhiteSpec"], pgn.headers["BlackSpec"] = names[0].spec, names[1].spec
             _append(path, pgn)

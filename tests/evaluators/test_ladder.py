@@ -81,7 +81,7 @@ def test_resume_never_replays_a_finished_game_and_cuts_a_torn_record(
     before = open(path, "rb").read()
     with open(path, "a", encoding="utf-8") as f:  # an interrupted write
         f.write('[Event "VQM ladder calibration"]\n[Site "?"]\n[Result "1-0"]\n\n1. e4 e5 2. Nf')
-    monkeypatch.setattr(ladder, "play_games", _no_games)
+    monkeypatch.setattr(ladder.book_games, "play_games", _no_games)
     again = ladder.calibrate(ladder_config("tiny"), out, book_path=book)
     assert open(path, "rb").read() == before  # torn record cut, nothing replayed
     assert again["games"] == 8
@@ -113,7 +113,7 @@ def test_rate_places_an_agent(calibrated, tmp_path, monkeypatch):
     with open(os.path.join(out, "ratings.png"), "rb") as f:
         assert f.read(8) == b"\x89PNG\r\n\x1a\n"
     # a rerun replays the same decisions from the stored games and plays nothing
-    monkeypatch.setattr(ladder, "play_games", _no_games)
+    monkeypatch.setattr(ladder.book_games, "play_games", _no_games)
     again = ladder.rate([agent], calibrated[0], out, games=6)
     assert again["agents"][agent.name]["placement"] == result["agents"][agent.name]["placement"]
 
