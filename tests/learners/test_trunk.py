@@ -243,3 +243,19 @@ def test_cpu_trunk_paths_hold_every_trunk_parameter(path):
     assert {k: flat_path.get(k) for k in flat_trunk} == flat_trunk
     with pytest.raises(ValueError, match="unknown scale"):
         transition_configs.make(path, "cpu_huge")
+
+
+def test_committed_trunk_loads_and_knows_the_openings():
+    from actors.agents import make_agent
+    from actors.agents.model_bundle import ModelBundle
+
+    path = os.path.join(REPO_ROOT, "pretrained", "trunk_cpu_6x64")
+    bundle = ModelBundle.load(path)
+    assert bundle.path == "trunk" and bundle.step > 0
+    board = chess.Board()
+    board.push_san("e4")
+    logits = np.asarray(bundle.root(chess_obs.encode_observation(board)[None]).prior_logits)[0]
+    top5 = {chess_actions.decode_move(board, int(a)).uci() for a in np.argsort(-logits)[:5]}
+    assert {"e7e5", "c7c5"} <= top5  # the two main replies to 1. e4
+    agent = make_agent(f"imitation,checkpoint={path}")
+    assert agent.select_move(board) in board.legal_moves
