@@ -233,10 +233,11 @@ def test_sigterm_saves_and_stops(tmp_path):
 
     c = toy_config(num_steps=100, eval_every=1000, checkpoint_every=50)
     lines = []
+    before = signal.getsignal(signal.SIGTERM)
     state = run_training(c, init, term_at_three, batches, str(tmp_path), log_fn=lines.append)
     assert int(state.step) == 3 and "SIGTERM: saving step 3 and stopping" in lines
     assert sorted(int(s) for s in os.listdir(tmp_path / "checkpoints")) == [3]
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # handler given back
+    assert signal.getsignal(signal.SIGTERM) is before  # the previous handler is given back
 
 
 def test_flops_scalars(tmp_path):
