@@ -39,7 +39,7 @@ import chess
 import chess.engine
 
 from envs.chess.stockfish import find_stockfish
-from learners.trunk.positions import file_games
+from learners.trunk.positions import round_robin
 
 THEMES = ("mate1", "mate2", "material")
 MAX_MATE2_MOVES = 3  # more first moves that mate in two: too easy to be a tactic
@@ -126,32 +126,23 @@ def positions_of(paths: Sequence[str], min_ply: int) -> Iterator[tuple[str, ches
     """``(source id, board, mate follows in 3 plies)`` of each position after
     ``min_ply`` plies; one game from each file in turn. The id names the file,
     the game's ordinal in it (1-based, every game counted) and the ply (0-based)."""
-    readers = [[os.path.basename(p), file_games(p), 0] for p in paths]
-    while readers:
-        alive = []
-        for entry in readers:
-            name, reader, _ = entry
-            game = next(reader, None)
-            if game is None:
-                continue
-            alive.append(entry)
-            entry[2] += 1
-            sans, result = game
-            if not result:
-                continue
-            board = chess.Board()
-            boards = []
-            try:
-                for san in sans:
-                    boards.append(board.copy(stack=False))
-                    board.push_san(san)
-            except ValueError:
-                continue
-            mated = board.is_checkmate()
-            for ply, b in enumerate(boards):
-                if ply >= min_ply:
-                    yield f"{name} game {entry[2]} ply {ply}", b, mated and ply == len(sans) - 3
-        readers = alive
+    names = [os.path.basename(p) for p in paths]
+    for index, ordinal, sans, result in round_robin(paths):
+        if not result:
+            continue
+        board = chess.Board()
+        boards = []
+        try:
+            for san in sans:
+                boards.append(board.copy(stack=False))
+                board.push_san(san)
+        except ValueError:
+            continue
+        mated = board.is_checkmate()
+        for ply, b in enumerate(boards):
+            if ply >= min_ply:
+                source = f"{names[index]} game {ordinal} ply {ply}"
+                yield source, b, mated and ply == len(sans) - 3
 
 
 def build(

@@ -62,6 +62,23 @@ def file_games(path: str) -> Iterator[tuple[list[str], str]]:
             yield sans, (result if result in _RESULT_VALUE and sans else "")
 
 
+def round_robin(paths: Sequence[str]) -> Iterator[tuple[int, int, list[str], str]]:
+    """One pass over ``paths``, one game from each file in turn:
+    ``(file index, game ordinal in that file (1-based, every game counted),
+    SAN tokens, result or "" for a game ``file_games`` rejects)``."""
+    readers = [[i, file_games(p), 0] for i, p in enumerate(paths)]
+    while readers:
+        alive = []
+        for entry in readers:
+            game = next(entry[1], None)
+            if game is None:
+                continue
+            alive.append(entry)
+            entry[2] += 1
+            yield entry[0], entry[2], game[0], game[1]
+        readers = alive
+
+
 def game_sequence(
     paths: Sequence[str], counts: GameCounts | None = None, repeat: bool = True
 ) -> Iterator[tuple[list[str], str]]:
@@ -74,22 +91,14 @@ def game_sequence(
         raise ValueError("no PGN files given")
     counts = counts if counts is not None else GameCounts()
     while True:
-        readers = [file_games(p) for p in paths]
         yielded = False
-        while readers:
-            alive = []
-            for reader in readers:
-                game = next(reader, None)
-                if game is None:
-                    continue
-                alive.append(reader)
-                counts.read += 1
-                if not game[1]:
-                    counts.bad += 1
-                    continue
-                yielded = True
-                yield game
-            readers = alive
+        for _, _, sans, result in round_robin(paths):
+            counts.read += 1
+            if not result:
+                counts.bad += 1
+                continue
+            yielded = True
+            yield sans, result
         if not repeat:
             return
         if not yielded:
