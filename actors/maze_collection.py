@@ -200,7 +200,7 @@ class MazeCollector:
 
 
 def sink_from_config(config, episodes_dir: str, index_dir: str | None = None) -> EpisodeSink:
-    """The sink named by ``config.sink`` (absent: ``"directory"``).
+    """The sink named by ``config.sink`` (``"directory"`` or ``"reverb"``).
 
     ``"directory"``: ``DirectorySink(episodes_dir)``. ``"reverb"``: a
     ``ReverbEpisodeSink`` into ``config.reverb_table`` at ``config.reverb_address``
@@ -208,13 +208,13 @@ def sink_from_config(config, episodes_dir: str, index_dir: str | None = None) ->
     the table is full; ``episodes_dir`` is the drain's output directory (read for
     ``next_index`` when visible here) and ``index_dir`` its index ledger.
     """
-    kind = config.get("sink", "directory")
+    kind = config.sink
     if kind == "directory":
         return DirectorySink(episodes_dir)
     if kind == "reverb":
         from actors.maze_reverb_sink import ReverbEpisodeSink
 
-        timeout_s = float(config.get("reverb_timeout_s", 0.0))
+        timeout_s = float(config.reverb_timeout_s)
         return ReverbEpisodeSink(
             config.reverb_address,
             config.reverb_table,

@@ -8,12 +8,19 @@ go [movetime|nodes|depth|wtime|btime|winc|binc|movestogo|infinite], stop, quit.
 The search runs on a worker thread so ``isready`` and ``stop`` are answered
 while it thinks. Malformed commands are answered with ``info string`` and
 ignored, as the UCI protocol asks.
+
+Stdout carries nothing but UCI. Stderr stays quiet (a GUI shows it in its
+engine log): only errors are logged, and the native libraries' own logging
+(TensorFlow / XLA, gRPC) is turned down unless the environment already sets it.
+``--verbose`` brings back the INFO logs of this project, JAX, absl and Orbax;
+``--log FILE`` writes them to FILE instead.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 import threading
 from typing import TextIO
@@ -182,6 +189,24 @@ class UciServer:
             self.agent.close()
 
 
+# Native libraries' log thresholds (read when they are first imported, i.e. when
+# the agent is built); a value already in the environment wins.
+QUIET_ENVIRONMENT = {"TF_CPP_MIN_LOG_LEVEL": "3", "GRPC_VERBOSITY": "ERROR"}
+LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
+
+
+def configure_logging(verbose: bool, log_file: str | None) -> None:
+    """INFO logs (to ``log_file``, else stderr) when ``verbose`` or ``log_file``;
+    otherwise errors only, Python warnings included, and quiet native libraries."""
+    logging.captureWarnings(True)  # warnings.warn goes through logging (WARNING)
+    if verbose or log_file:
+        logging.basicConfig(filename=log_file, level=logging.INFO, format=LOG_FORMAT)
+        return
+    for name, value in QUIET_ENVIRONMENT.items():
+        os.environ.setdefault(name, value)
+    logging.basicConfig(level=logging.ERROR, format=LOG_FORMAT)
+
+
 def build_spec(agent: str, options: list[str]) -> str:
     """Joins ``--agent`` and ``--option key=value`` flags into one agent spec."""
     return ",".join([agent, *options])
@@ -200,13 +225,12 @@ def main(argv: list[str] | None = None) -> int:
         metavar="KEY=VALUE",
         help="agent option (repeatable), same as ',key=value' in the spec",
     )
-    parser.add_argument("--log", default=None, help="log file (stderr when unset)")
-    args = parser.parse_args(argv)
-    logging.basicConfig(
-        filename=args.log,
-        level=logging.INFO,
-        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    parser.add_argument(
+        "--verbose", action="store_true", help="INFO logs on stderr (default: errors only)"
     )
+    parser.add_argument("--log", default=None, help="INFO logs into this file instead of stderr")
+    args = parser.parse_args(argv)
+    configure_logging(args.verbose, args.log)
     try:
         agent = make_agent(build_spec(args.agent, args.option))
     except (ValueError, FileNotFoundError) as e:

@@ -37,7 +37,7 @@ from __future__ import annotations
 import numpy as np
 import tensorflow as tf
 
-from beam_jobs import schema
+from beam_jobs import schema, shard_records
 
 NUM_ACTIONS = 4672
 PACKED_ACTIONS = NUM_ACTIONS // 8  # 584
@@ -60,28 +60,39 @@ def trajectory_dataset(
     seed: int | None = None,
     shard: tuple[int, int] | None = None,
     repeat: bool = False,
+    corrupt: shard_records.CorruptShards | None = None,
 ) -> tf.data.Dataset:
     """Parsed trajectories from all shards matching ``pattern``.
 
     ``shard=(index, count)`` keeps every count-th record (by file when there are
     at least ``count`` files, else by record), for parallel feeders.
+    ``corrupt``: None: a truncated or corrupt shard ends the dataset with
+    ``tf.errors.DataLossError``; a ``shard_records.CorruptShards``: the rest of
+    such a shard is skipped (logged with its path) and the other shards go on.
     """
     paths = matching_files(pattern)
-    files = tf.data.Dataset.from_tensor_slices(paths)
     by_file = shard is not None and len(paths) >= shard[1]
     if by_file:
-        files = files.shard(shard[1], shard[0])
+        paths = paths[shard[0] :: shard[1]]  # as Dataset.shard(count, index) keeps them
+    files = tf.data.Dataset.from_tensor_slices(paths)
     if shuffle_files:
         files = files.shuffle(len(paths), seed=seed, reshuffle_each_iteration=True)
     if repeat:
         files = files.repeat()
-    records = files.interleave(
-        lambda f: tf.data.TFRecordDataset(f, compression_type=schema.COMPRESSION),
-        cycle_length=min(4, len(paths)),
-        num_parallel_calls=tf.data.AUTOTUNE,
-        # Seeded reads are reproducible; unseeded shuffled ones take records as they come.
-        deterministic=seed is not None or not shuffle_files,
-    )
+    # Seeded reads are reproducible; unseeded shuffled ones take records as they come.
+    deterministic = seed is not None or not shuffle_files
+    cycle_length = min(4, len(paths))
+    if corrupt is not None:
+        records = shard_records.tolerant_records(
+            files, paths, schema.COMPRESSION, corrupt, cycle_length, deterministic
+        )
+    else:
+        records = files.interleave(
+            lambda f: tf.data.TFRecordDataset(f, compression_type=schema.COMPRESSION),
+            cycle_length=cycle_length,
+            num_parallel_calls=tf.data.AUTOTUNE,
+            deterministic=deterministic,
+        )
     if shard is not None and not by_file:
         records = records.shard(shard[1], shard[0])
     return records.map(schema.tf_parse, num_parallel_calls=tf.data.AUTOTUNE)
@@ -208,14 +219,21 @@ def window_dataset(
     packed: bool = False,
     shard: tuple[int, int] | None = None,
     num_codebooks: int = 0,
+    corrupt: shard_records.CorruptShards | None = None,
 ) -> tf.data.Dataset:
     """Windows (see module docstring), one per trajectory visit, start ~ U[0, T).
 
     With a ``seed`` the stream is reproducible: every call yields the same records
     in the same order, with the same window starts and padding actions.
+    ``corrupt``: see ``trajectory_dataset``.
     """
     trajectories = trajectory_dataset(
-        pattern, shuffle_files=seed is not None or repeat, seed=seed, shard=shard, repeat=repeat
+        pattern,
+        shuffle_files=seed is not None or repeat,
+        seed=seed,
+        shard=shard,
+        repeat=repeat,
+        corrupt=corrupt,
     )
     if shuffle_buffer:
         trajectories = trajectories.shuffle(shuffle_buffer, seed=seed)

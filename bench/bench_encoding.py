@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/bench_encoding.py [--positions 20000] [--repeats 5]
 
-Positions come from real games (../shared/data/chess/valid-fics-000.pgn.xz)
+Positions come from real games (``chess/valid-fics-000.pgn.xz`` of the data root)
 when present, else from seeded random games. For each position it times:
   bare:     list(board.legal_moves)                       (python-chess floor)
   mask:     actions.legal_mask(board)                     (movegen + encoding)
@@ -26,15 +26,10 @@ import chess.pgn
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from bench.machine import describe  # noqa: E402
+from configs.paths import chess_corpus  # noqa: E402
 from envs.chess import actions, observation  # noqa: E402
 
-SHARED = os.path.join(
-    os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
-    "shared",
-    "data",
-    "chess",
-    "valid-fics-000.pgn.xz",
-)
+SHARED = chess_corpus("valid-fics-000.pgn.xz")  # under the data root (configs/paths.py)
 
 
 def load_positions(n: int) -> tuple[list[chess.Board], str]:

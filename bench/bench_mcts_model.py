@@ -45,7 +45,7 @@ PRETRAINED = "pretrained/transition_vq_hybrid_cpu_small"
 
 
 def load_bundle(checkpoint: str | None):
-    from actors.agents.model_bundle import ModelBundle, dummy_window
+    from actors.agents.model_bundle import ModelBundle
     from configs import transition
     from learners.transition.learner import TransitionLearner
 
@@ -53,7 +53,7 @@ def load_bundle(checkpoint: str | None):
         return ModelBundle.load(checkpoint), checkpoint
     config = transition.get_config("vq_hybrid_cpu_small")
     learner = TransitionLearner(config)
-    state = learner.init(dummy_window(config))
+    state = learner.init(learner.dummy_batch())
     return ModelBundle(learner, state.params, 0, "random-init"), "random-init vq_hybrid_cpu_small"
 
 

@@ -1,6 +1,6 @@
 """Throughput of the PGN -> TFRecord job versus bare python-chess.
 
-  python bench/bench_pgn_job.py bare --input /work/shared/data/chess/train-003.pgn.xz
+  python bench/bench_pgn_job.py bare --input data/chess/train-003.pgn.xz
   python bench/bench_pgn_job.py job --input ... --workers 2 [--legal_actions store|omit] [--view single]
 
 ``bare``: ``chess.pgn.read_game`` + pushing every mainline move, one process

@@ -1,6 +1,6 @@
 """Batches/s of the Reverb-fed iterator versus the in-memory iterator (same windows).
 
-  python bench/bench_reverb.py --records '/work/data/chess/single/train/*.tfrecord.gz' \
+  python bench/bench_reverb.py --records 'data/chess/single/train/*.tfrecord.gz' \
       [--windows 4096] [--batch 256] [--length 10] [--batches 200] [--rounds 3] \
       [--windows_per_item 32] [--item_format columns raw]
 

@@ -1,6 +1,6 @@
 """Where the Reverb path's CPU goes: sampling alone (no expansion), by client and item format.
 
-  python bench/bench_reverb_sampling.py --records '/work/data/chess/single/train/*.tfrecord.gz' \
+  python bench/bench_reverb_sampling.py --records 'data/chess/single/train/*.tfrecord.gz' \
       [--windows 4096] [--batch 256] [--length 10] [--batches 300] [--rounds 4] \
       [--windows_per_item 32 64 128]
 

@@ -1,7 +1,7 @@
 """Throughput of the state VQVAE learner: steps/s, samples/s, data-wait fraction.
 
     python bench/bench_state_vqvae.py --variant cpu_small --steps 100 \
-        [--pgn /work/shared/data/chess/valid-000.pgn.xz --games 200] [--no-prefetch]
+        [--pgn data/chess/valid-000.pgn.xz --games 200] [--no-prefetch]
 
 Feeds in-memory PGN transitions through the same iterator + prefetch thread as
 the learner and times ``train_step`` after a warm-up (compilation excluded).
@@ -21,6 +21,7 @@ import jax  # noqa: E402
 
 from bench.machine import describe  # noqa: E402
 from configs import state_vqvae as configs  # noqa: E402
+from configs.paths import chess_corpus  # noqa: E402
 from learners.common.loop import Prefetcher, StepTimer  # noqa: E402
 from learners.state_vqvae import data as data_lib  # noqa: E402
 from learners.state_vqvae.learner import StateVQVAELearner, _to_device_batch  # noqa: E402
@@ -32,7 +33,7 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=100)
     p.add_argument("--warmup", type=int, default=5)
     p.add_argument("--batch-size", type=int, default=0, help="0: the config's")
-    p.add_argument("--pgn", default=f"{configs.SHARED_DATA}/valid-000.pgn.xz")
+    p.add_argument("--pgn", default=chess_corpus("valid-000.pgn.xz"))
     p.add_argument("--games", type=int, default=200)
     p.add_argument("--no-prefetch", action="store_true")
     args = p.parse_args()

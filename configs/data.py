@@ -7,13 +7,11 @@ config.replay.rate_limiter.kind = "sample_to_insert"
 
 from __future__ import annotations
 
-import pathlib
-
 import ml_collections
 
-REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
+from configs.paths import REPO_ROOT, data_path
+
 FIXTURE_GLOB = str(REPO_ROOT / "fixtures" / "chess" / "games.pgn")
-SHARED_CHESS = REPO_ROOT.parent / "shared" / "data" / "chess"
 
 
 def get_config() -> ml_collections.ConfigDict:
@@ -22,7 +20,7 @@ def get_config() -> ml_collections.ConfigDict:
     config.job = ml_collections.ConfigDict(
         {
             "inputs": [FIXTURE_GLOB],
-            "output_dir": "/work/data/chess/single",
+            "output_dir": data_path("chess", "single"),  # under the data root
             "view": "single",  # single | two
             "min_elo": ml_collections.FieldReference(None, field_type=int),
             "min_date": ml_collections.FieldReference(None, field_type=str),
@@ -37,8 +35,10 @@ def get_config() -> ml_collections.ConfigDict:
 
     config.windows = ml_collections.ConfigDict(
         {
-            "train_records": "/work/data/chess/single/train/trajectories-*.tfrecord.gz",
-            "validation_records": "/work/data/chess/single/validation/trajectories-*.tfrecord.gz",
+            "train_records": data_path("chess", "single", "train", "trajectories-*.tfrecord.gz"),
+            "validation_records": data_path(
+                "chess", "single", "validation", "trajectories-*.tfrecord.gz"
+            ),
             "length": 10,  # agent steps per window (the paper's L)
             "num_codebooks": 0,  # > 0: windows carry the labelled codes (VQ paths)
             "shuffle_buffer": 1024,
@@ -74,6 +74,11 @@ def get_config() -> ml_collections.ConfigDict:
             # lost server) it logs the table's item counts every this many seconds;
             # feeders check a server that does not confirm inserts as often.
             "wait_log_s": 10.0,
+            # A feeder or learner that finds no replay server answering at the
+            # registry's address (at the start or after losing its server) for this
+            # long fails with an error naming its node and the address; a crashed
+            # replay node that its launcher restarts answers again well within it.
+            "connect_timeout_s": 300.0,
         }
     )
 

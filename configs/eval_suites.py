@@ -46,6 +46,7 @@ def get_config(arg: str = "smoke") -> ml_collections.ConfigDict:
     c = ml_collections.ConfigDict()
     c.workers = 2
     c.max_plies = 512
+    c.games_per_batch = 1  # games of a pairing searched together (batched searches)
     c.stockfish_limit = "movetime=0.05,threads=1,hash=16"
     if name == "smoke":
         c.pairings = [
@@ -73,7 +74,7 @@ def get_config(arg: str = "smoke") -> ml_collections.ConfigDict:
         games = int(agent) if agent else 20
         # a node budget, not a time: the same opponent however loaded the machine is
         c.stockfish_limit = "nodes=20000,threads=1,hash=16"
-        c.games_per_batch = min(games, 10)  # games of a pairing searched together
+        c.games_per_batch = min(games, 10)
         c.pairings = [
             _pairing(
                 spec,

@@ -56,8 +56,9 @@ from __future__ import annotations
 
 import ml_collections
 
+from configs.paths import chess_corpus
+
 SF_LIMIT = "threads=1,hash=16"
-VALIDATION_PGN = "../shared/data/chess/valid-000.pgn.xz"
 
 
 def _rung(name: str, spec: str) -> ml_collections.ConfigDict:
@@ -72,7 +73,15 @@ def get_config(arg: str = "") -> ml_collections.ConfigDict:
     c = ml_collections.ConfigDict()
     c.name = arg or "default"
     c.book = ml_collections.ConfigDict(
-        dict(path="", pgn=[VALIDATION_PGN], plies=8, count=100, max_cp=60, nodes=100_000, seed=0)
+        dict(
+            path="",
+            pgn=[chess_corpus("valid-000.pgn.xz")],
+            plies=8,
+            count=100,
+            max_cp=60,
+            nodes=100_000,
+            seed=0,
+        )
     )
     c.calibration = ml_collections.ConfigDict(dict(games=200, span=2, batch=50))
     c.rate = ml_collections.ConfigDict(

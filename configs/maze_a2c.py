@@ -56,6 +56,14 @@ def _base() -> ml_collections.ConfigDict:
     c.keep_checkpoints = 3
     c.log_every = 10
     c.tensorboard = True
+    # > 0: save and stop once the run has trained this long, counted across resumes
+    # (WORKDIR/budget.json, clock "wall" or "process").
+    c.max_train_seconds = 0.0
+    c.budget_clock = "wall"
+    # The actors (``module:function(config, episodes_dir, apply_fn, index_dir)``)
+    # that ``python -m learners.maze_a2c`` trains with; the learner takes any
+    # collector, so it imports no actor module itself.
+    c.collector = "actors.maze_collection:collector_from_config"
     return c
 
 

@@ -89,6 +89,10 @@ def _base() -> ml_collections.ConfigDict:
     c.tensorboard = True
     c.prefetch = 4
     c.valid_batch_size = 32
+    # > 0: stop after this many seconds of budget_clock ("wall" or "process" CPU
+    # seconds), counted across resumes (learners.common.training).
+    c.max_train_seconds = 0.0
+    c.budget_clock = "wall"
 
     c.data = ml_collections.ConfigDict()
     c.data.episodes = ""  # glob of episode .npz files (--episodes overrides)

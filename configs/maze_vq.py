@@ -41,6 +41,11 @@ def _learner_block(batch_size: int, num_steps: int, learning_rate: float):
     c.valid_batch_size = batch_size
     c.tensorboard = True
     c.prefetch = 4
+    c.usage_window = 1_000  # steps over which "fraction of codes used" is counted
+    # > 0: stop after this many seconds of budget_clock ("wall" or "process" CPU
+    # seconds), counted across resumes (learners.common.training).
+    c.max_train_seconds = 0.0
+    c.budget_clock = "wall"
     return c
 
 
@@ -76,7 +81,6 @@ def _base() -> ml_collections.ConfigDict:
     s.vq.dead_threshold = 0.01  # counts are EMA assignments per step out of B * T
     s.vq.restart_count = 1.0
     s.vq.kmeans_iters = 0
-    s.usage_window = 1_000
 
     p = c.prior = _learner_block(batch_size=32, num_steps=200_000, learning_rate=3e-4)
     p.model = ml_collections.ConfigDict()

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import ml_collections
 
+from configs.paths import data_path
+
 
 def get_config(arg: str = "cpu_small") -> ml_collections.ConfigDict:
     if arg not in ("cpu_small", "paper"):
@@ -17,8 +19,9 @@ def get_config(arg: str = "cpu_small") -> ml_collections.ConfigDict:
     c = ml_collections.ConfigDict()
     c.name = f"vqm_chess_{arg}"
     c.workdir = f"runs/pipeline_{arg}"
-    c.train_records = "/work/data/chess/single/train/trajectories-*.tfrecord.gz"
-    c.valid_records = "/work/data/chess/single/validation/trajectories-*.tfrecord.gz"
+    # Single-view datasets under the data root (configs/paths.py).
+    c.train_records = data_path("chess", "single", "train", "trajectories-*.tfrecord.gz")
+    c.valid_records = data_path("chess", "single", "validation", "trajectories-*.tfrecord.gz")
     c.num_feeders = 2 if small else 8
     c.feeder_max_items = None  # an int: each feeder inserts that many items, then idles
     c.replay_min_size = 1_000 if small else 50_000
@@ -26,6 +29,10 @@ def get_config(arg: str = "cpu_small") -> ml_collections.ConfigDict:
     c.replay_checkpoint_every_s = 120.0
     c.windows_per_item = 32  # windows per Reverb item (batch sizes must be multiples)
     c.replay_item_format = "columns"  # or "raw": ~3-4x the memory, cheaper sampling
+    # Ray placement per node name: {"resources": {NAME: n}} runs it only on Ray nodes
+    # started with `ray start --resources '{"NAME": n}'`; "prefer_resources" starts it
+    # there and lets a restart after that node is lost go anywhere (NodeSpec)
+    c.placement = ml_collections.ConfigDict({})
     c.state_vqvae = ml_collections.ConfigDict(
         dict(
             variant="cpu_small" if small else "paper",

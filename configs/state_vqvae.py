@@ -25,12 +25,9 @@ All variants: Adam, learning rate decayed by 0.9 every 100k steps (3e-4 except
 
 from __future__ import annotations
 
-import pathlib
-
 import ml_collections
 
-# The shared corpus beside the repository (../shared/data/chess), wherever it is cloned.
-SHARED_DATA = str(pathlib.Path(__file__).resolve().parents[2] / "shared" / "data" / "chess")
+from configs.paths import chess_corpus, data_path
 
 
 def _base() -> ml_collections.ConfigDict:
@@ -76,15 +73,19 @@ def _base() -> ml_collections.ConfigDict:
     c.usage_window = 1_000  # steps over which "fraction of codes used" is counted
     c.tensorboard = True
     c.prefetch = 4  # batches prefetched by a background thread (0: none)
+    # > 0: stop after this many seconds of budget_clock ("wall" or "process" CPU
+    # seconds), counted across resumes (learners.common.training).
+    c.max_train_seconds = 0.0
+    c.budget_clock = "wall"
 
     c.data = ml_collections.ConfigDict()
     c.data.source = "pgn"  # "pgn": in-memory transitions parsed from PGN
-    c.data.train_pgn = f"{SHARED_DATA}/train-00[0-3].pgn.xz"
+    c.data.train_pgn = chess_corpus("train-00[0-3].pgn.xz")  # under the data root
     c.data.train_max_games = 0  # 0: all games
-    c.data.valid_pgn = f"{SHARED_DATA}/valid-000.pgn.xz"
+    c.data.valid_pgn = chess_corpus("valid-000.pgn.xz")
     c.data.valid_max_games = 500
     c.data.valid_max_samples = 16_384
-    c.data.cache_dir = "/work/data/cache/state_vqvae"  # "" disables the .npz cache
+    c.data.cache_dir = data_path("cache", "state_vqvae")  # "" disables the .npz cache
     return c
 
 
@@ -125,7 +126,7 @@ def get_config(variant: str = "cpu_small") -> ml_collections.ConfigDict:
         c.checkpoint_every = 500
         c.log_every = 50
         c.eval_every = 1_000
-        c.data.train_pgn = f"{SHARED_DATA}/train-00[23].pgn.xz"
+        c.data.train_pgn = chess_corpus("train-00[23].pgn.xz")
         c.data.train_max_games = 25_000
         c.data.valid_max_games = 300
         c.data.valid_max_samples = 8_192

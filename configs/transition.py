@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import ml_collections
 
+from configs.paths import data_path
+
 PATHS = ("vq_hybrid", "vq_pure", "muzero_two_player", "muzero_single_player")
 SCALES = ("cpu_small", "cpu_trunk", "paper")
 
@@ -100,6 +102,8 @@ def make(path: str, scale: str, steps: int | None = None) -> ml_collections.Conf
         )
     )
     c.checkpoint_every = 5_000 if scale == "paper" else 500
+    c.keep_checkpoints = 3
+    c.tensorboard = True
     c.log_every = 100 if scale == "paper" else 50
     c.eval_every = 5_000 if scale == "paper" else 1_000
     c.eval_batches = 20
@@ -107,11 +111,15 @@ def make(path: str, scale: str, steps: int | None = None) -> ml_collections.Conf
     labelled = {"vq_hybrid": "labelled/", "vq_pure": "labelled_factorised/"}.get(path, "")
     c.data = ml_collections.ConfigDict(
         dict(
-            # Globs of trajectory TFRecords (beam_jobs.pgn_to_tfrecord; VQ paths need
-            # the code-labelled copy written by pipeline.label_codes).
-            train_records=f"/work/data/chess/{view}/{labelled}train/trajectories-*.tfrecord.gz",
-            valid_records=f"/work/data/chess/{view}/{labelled}validation/"
-            "trajectories-*.tfrecord.gz",
+            # Globs of trajectory TFRecords under the data root (configs/paths.py):
+            # beam_jobs.pgn_to_tfrecord's output; VQ paths need the code-labelled
+            # copy written by pipeline.label_codes.
+            train_records=data_path(
+                "chess", view, f"{labelled}train", "trajectories-*.tfrecord.gz"
+            ),
+            valid_records=data_path(
+                "chess", view, f"{labelled}validation", "trajectories-*.tfrecord.gz"
+            ),
             valid_windows=2048,  # fixed validation windows (sampled once, seed 0)
             shuffle_buffer=2048,
             prefetch=4,

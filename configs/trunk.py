@@ -2,6 +2,9 @@
 
     python -m learners.trunk --config configs/trunk.py:cpu_6x64 --workdir DIR
 
+PGN files: ``train-000..003``, ``valid-000`` and ``valid-fics-000`` of
+``chess/`` under the data root (``configs/paths.py``, ``VQM_DATA_ROOT``).
+
 The trunk is the ``TransitionModel``'s representation, prediction stack and
 heads (``TransitionModel.evaluate_position``), trained on single positions of
 human games: policy = the move played, value = the game's result for the side
@@ -19,7 +22,7 @@ from __future__ import annotations
 
 import ml_collections
 
-from configs.state_vqvae import SHARED_DATA
+from configs.paths import chess_corpus
 
 
 def _base() -> ml_collections.ConfigDict:
@@ -68,9 +71,10 @@ def _base() -> ml_collections.ConfigDict:
     c.log_flops = True  # count a train step's FLOPs once (one extra compile)
     c.data = ml_collections.ConfigDict(
         dict(
-            train_pgn=",".join(f"{SHARED_DATA}/train-00{i}.pgn.xz" for i in range(4)),
-            valid_pgn=f"{SHARED_DATA}/valid-000.pgn.xz",
-            valid_fics_pgn=f"{SHARED_DATA}/valid-fics-000.pgn.xz",
+            # The corpus under the data root (configs/paths.py); "" skips a valid set.
+            train_pgn=",".join(chess_corpus(f"train-00{i}.pgn.xz") for i in range(4)),
+            valid_pgn=chess_corpus("valid-000.pgn.xz"),
+            valid_fics_pgn=chess_corpus("valid-fics-000.pgn.xz"),
             valid_positions=8_192,
             valid_game_stride=10,
             shuffle_buffer=200_000,

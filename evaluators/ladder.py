@@ -435,7 +435,7 @@ def ladder_players(config) -> tuple[list[Player], dict]:
         raise SpecError(f"config field anchor.elo: {anchor.get('elo')!r} is not a number") from None
     if not math.isfinite(elo):
         raise SpecError(f"config field anchor.elo must be finite, got {elo}")
-    return rungs, {"rung": anchor.rung, "elo": elo, "note": str(anchor.get("note", ""))}
+    return rungs, {"rung": anchor.rung, "elo": elo, "note": str(_field(config, "anchor.note"))}
 
 
 def _positive(config, *keys: str) -> None:
@@ -453,7 +453,7 @@ def calibration_pairings(rungs: Sequence[Player], span: int) -> list[tuple[Playe
 def _prepare_book(config, out_dir: str, book_path: str | None) -> list[openings.Opening]:
     """DIR/book.epd: kept on a rerun, else copied from the given book or built."""
     dst = os.path.join(out_dir, "book.epd")
-    src = book_path or config.book.get("path") or None
+    src = book_path or _field(config, "book.path") or None
     if os.path.exists(dst):
         if book_path and os.path.abspath(book_path) != os.path.abspath(dst):
             with open(book_path, "rb") as f, open(dst, "rb") as g:

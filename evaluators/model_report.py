@@ -63,9 +63,9 @@ import numpy as np
 import optax
 
 from actors.agents.model_bundle import ModelBundle
-from learners.common.checkpointing import write_json
 from learners.transition import losses, paths
 from networks.transition_model import joint_code_index
+from runstore.checkpoints import write_json
 
 NUM_ACTIONS = 4672
 POLICY_KEYS = ("policy_top1", "policy_top5", "policy_top1_legal", "policy_top5_legal", "policy_ce")
@@ -454,7 +454,7 @@ def record_windows(
 
     tf.config.set_visible_devices([], "GPU")
     tf.random.set_seed(seed)
-    config = bundle.learner.config
+    config = bundle.model.config
     kwargs = {}
     if paths.uses_codes(bundle.path):
         kwargs["num_codebooks"] = bundle.spec.num_codebooks

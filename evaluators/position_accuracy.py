@@ -2,7 +2,7 @@
 
     python -m evaluators.position_accuracy --checkpoint pretrained/trunk_cpu_6x64 \
         --checkpoint pretrained/transition_vq_hybrid_cpu_small \
-        --pgn ../shared/data/chess/valid-000.pgn.xz --positions 20000 --out DIR
+        --pgn data/chess/valid-000.pgn.xz --positions 20000 --out DIR
 
 Every checkpoint (a trunk run or a transition run: whatever
 ``actors.agents.model_bundle.ModelBundle`` loads) is scored on the same

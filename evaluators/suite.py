@@ -107,8 +107,8 @@ def pairings_from_config(config) -> list[Pairing]:
     """Pairings of an ml_collections suite config (``configs/eval_suites.py``)."""
     out = []
     for p in config.pairings:
-        group = tuple(sorted(dict(p.get("group", {})).items()))
-        out.append(Pairing(p.agent, p.opponent, int(p.games), p.get("label", ""), group))
+        group = tuple(sorted(dict(p.group).items()))
+        out.append(Pairing(p.agent, p.opponent, int(p.games), p.label, group))
     names = [p.name for p in out]
     if len(set(names)) != len(names):
         raise ValueError(f"suite pairings must have distinct names, got {names}")
@@ -455,14 +455,14 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError, KeyError, AttributeError) as e:
         print(f"error: bad suite config {args.config}: {e}", file=sys.stderr)
         return 2
-    workers = args.workers if args.workers is not None else config.get("workers", 2)
+    workers = args.workers if args.workers is not None else config.workers
     results = run_suite(
         pairings,
         args.out,
         workers=workers,
-        max_plies=config.get("max_plies", 512),
+        max_plies=config.max_plies,
         progress=not args.quiet,
-        games_per_batch=args.games_per_batch or config.get("games_per_batch", 1),
+        games_per_batch=args.games_per_batch or config.games_per_batch,
     )
     for e in results["pairings"]:
         t = e["total"]

@@ -1,7 +1,7 @@
 """Builds an EPD tactics suite (``bm`` opcodes) from real games, confirmed by Stockfish.
 
-    python -m evaluators.tactics_suite --pgn ../shared/data/chess/valid-000.pgn.xz \
-        --pgn ../shared/data/chess/valid-fics-000.pgn.xz --out evaluators/suites/valid_tactics.epd
+    python -m evaluators.tactics_suite --pgn data/chess/valid-000.pgn.xz \
+        --pgn data/chess/valid-fics-000.pgn.xz --out evaluators/suites/valid_tactics.epd
 
 Build it from validation games only (never from games a model trained on).
 Each EPD line holds a position, ``bm`` (every best move), ``id`` (source file,

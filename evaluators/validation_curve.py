@@ -37,17 +37,17 @@ import numpy as np
 
 from actors.agents.model_bundle import ModelBundle
 from evaluators import model_report, training_curves
-from learners.common.checkpointing import write_json
+from runstore import runs
+from runstore.checkpoints import write_json
 
 PLOTTED = (("policy_top1_legal", "root top-1 (legal)"), ("policy_top5_legal", "root top-5 (legal)"))
 
 
 def checkpoint_steps(workdir: str) -> list[int]:
     """Steps of the finished checkpoints in ``workdir/checkpoints`` (ascending)."""
-    ckpt_dir = os.path.join(workdir, "checkpoints")
-    if not os.path.isdir(ckpt_dir):
+    if not os.path.isdir(os.path.join(workdir, "checkpoints")):
         raise FileNotFoundError(f"--run {workdir!r}: no checkpoints/ folder")
-    steps = sorted(int(n) for n in os.listdir(ckpt_dir) if n.isdigit())
+    steps = runs.checkpoint_steps(workdir)
     if not steps:
         raise FileNotFoundError(f"--run {workdir!r}: checkpoints/ holds no step folders")
     return steps

@@ -39,12 +39,12 @@ import numpy as np
 
 from envs.chess import actions as chess_actions
 from envs.chess import observation as chess_obs
-from learners.common.checkpointing import write_json
 from learners.state_vqvae import data as data_lib
 from learners.state_vqvae.encoding import resolve_checkpoint
 from learners.state_vqvae.learner import restore_state
 from networks import chess_state as cs
 from networks.vector_quantizer import VQ_STATE
+from runstore.checkpoints import write_json
 
 
 def _predict(learner, state, transitions, batch_size):
@@ -212,7 +212,7 @@ def main(argv=None) -> dict:
         max_games=args.max_games,
         checkpoint=os.path.abspath(args.checkpoint),
         step=int(state.step),
-        variant=config.get("variant", ""),
+        variant=config.variant,
     )
     os.makedirs(args.out, exist_ok=True)
     write_json(os.path.join(args.out, "report.json"), report)

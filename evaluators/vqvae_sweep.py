@@ -137,7 +137,7 @@ def run_sweep(
         rows.append(sweep_row(k, report))
         log_fn(f"[sweep] {json.dumps(rows[-1])}")
     summary = {
-        "variant": config.get("variant", ""),
+        "variant": config.variant,
         "steps": steps,
         "batch_size": config.batch_size,
         "num_codebooks": len(rows[0]["perplexity"]),

@@ -2,7 +2,7 @@
 
 Usage::
 
-  python -m pipeline.inspect --records '/work/data/chess/single/train/*.tfrecord.gz' [--limit N]
+  python -m pipeline.inspect --records 'data/chess/single/train/*.tfrecord.gz' [--limit N]
 
 One JSON object per trajectory and line with keys ``game_id``, ``view``,
 ``color`` ("white" / "black" / null), ``fens`` (FEN of each observation),

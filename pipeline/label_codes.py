@@ -3,8 +3,8 @@
 Usage::
 
   python -m pipeline.label_codes --checkpoint pretrained/state_vqvae_cpu_small \\
-      --records '/work/data/chess/single/train/trajectories-*.tfrecord.gz' [--records ...] \\
-      --output_dir /work/data/chess/single/labelled [--overwrite] [Beam pipeline options]
+      --records 'data/chess/single/train/trajectories-*.tfrecord.gz' [--records ...] \\
+      --output_dir data/chess/single/labelled [--overwrite] [Beam pipeline options]
 
 Writes ``DIR/{train,validation}/trajectories-*.tfrecord.gz`` (the input records
 with ``codes`` added; the split of each record is kept) and ``DIR/labelling.json``.

@@ -5,7 +5,7 @@
         [--ray_address auto] [--stage state_vqvae] [--set transition.num_steps=2000]
 
 Every node logs where it is (``WORKDIR/logs/NODE.log`` locally, Ray's logs on a
-cluster); Ctrl-C stops all nodes. Learners resume from their checkpoints and the
+cluster); Ctrl-C or SIGTERM stops all nodes (exit status 130 or 143). Learners resume from their checkpoints and the
 replay servers restore their tables, so rerunning the same command continues.
 """
 
@@ -20,6 +20,7 @@ import sys
 from configs.loading import set_field
 from evaluators.suite import load_config
 from pipeline.launchers import LAUNCHERS, launch
+from pipeline.signals import EXIT_SIGTERM, Terminated
 from pipeline.stages import STAGES, build_program
 
 
@@ -30,8 +31,8 @@ def _parse_value(text: str):
         return text
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def add_program_arguments(parser: argparse.ArgumentParser) -> None:
+    """--config, --launcher, --stage, --ray_address, --set (shared with ``pipeline.chaos``)."""
     parser.add_argument("--config", required=True, help="FILE.py[:ARG]")
     parser.add_argument("--launcher", choices=LAUNCHERS, default="local")
     parser.add_argument(
@@ -49,10 +50,10 @@ def main(argv: list[str] | None = None) -> int:
         metavar="KEY=VALUE",
         help="override a config field, e.g. transition.num_steps=100",
     )
-    args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
-    )
+
+
+def program_from_args(args: argparse.Namespace):
+    """The program of ``--config``, ``--set`` and ``--stage``; ValueError naming the input."""
     try:
         config = load_config(args.config)
         for item in args.set:
@@ -60,13 +61,29 @@ def main(argv: list[str] | None = None) -> int:
             if not eq:
                 raise ValueError(f"--set {item!r} is not KEY=VALUE")
             set_field(config, key, _parse_value(value))
-        program = build_program(config, tuple(args.stage or STAGES))
+        return build_program(config, tuple(args.stage or STAGES))
     except (OSError, ValueError, KeyError, AttributeError) as e:
-        print(f"error: {args.config}: {e}", file=sys.stderr)
+        raise ValueError(f"{args.config}: {e}") from e
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    add_program_arguments(parser)
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
+    try:
+        program = program_from_args(args)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
         return 2
     kwargs = {"address": args.ray_address} if args.launcher == "ray" else {}
     try:
         status = launch(program, args.launcher, **kwargs)
+    except Terminated:
+        print("terminated (SIGTERM); all nodes stopped", file=sys.stderr)
+        return EXIT_SIGTERM
     except KeyboardInterrupt:
         print("interrupted; all nodes stopped", file=sys.stderr)
         return 130

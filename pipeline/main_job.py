@@ -30,7 +30,9 @@ At the end it prints where everything is and the headline numbers, and writes
 them to ``OUT/summary.json``. ``--config configs/pipeline.py:paper`` selects the
 paper-scale configs (state VQVAE and transition checkpoint defaults follow it).
 Bad input (a ``--pgn`` glob matching nothing, a missing checkpoint) is one
-error line and exit code 2.
+error line and exit code 2. SIGTERM (``timeout``, a batch scheduler, a container
+stop) stops it like Ctrl-C: the program's nodes stop cleanly (the learner saves
+a checkpoint), and it exits with 143; rerunning continues.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ import sys
 import time
 
 from configs.data import REPO_ROOT
+from runstore.runs import RunError, checkpoint_steps, find_run
 
 DEFAULT_PGN = str(REPO_ROOT / "fixtures" / "chess" / "games.pgn")
 DEFAULT_CONFIG = "configs/pipeline.py:cpu_small"
@@ -127,30 +130,16 @@ class Progress:
 
 def resolve_checkpoint(path: str) -> tuple[str, int]:
     """(learner workdir, step) of a workdir (latest step) or a ``checkpoints/<step>`` folder."""
-    path = os.path.abspath(path)
-    if os.path.isfile(os.path.join(path, "config.json")):
-        steps = checkpoint_steps(path)
-        if not steps:
-            raise UsageError(f"checkpoint {path!r} has no checkpoints/<step> folder")
-        return path, steps[-1]
-    parent = os.path.dirname(path)
-    if (
-        os.path.basename(parent) == "checkpoints"
-        and os.path.basename(path).isdigit()
-        and os.path.isfile(os.path.join(os.path.dirname(parent), "config.json"))
-    ):
-        return os.path.dirname(parent), int(os.path.basename(path))
-    raise UsageError(
-        f"--transition_checkpoint {path!r} is neither a learner workdir (config.json + "
-        "checkpoints/<step>) nor a step folder WORKDIR/checkpoints/<step>"
-    )
-
-
-def checkpoint_steps(workdir: str) -> list[int]:
-    d = os.path.join(workdir, "checkpoints")
-    if not os.path.isdir(d):
-        return []
-    return sorted(int(n) for n in os.listdir(d) if n.isdigit())
+    try:
+        run = find_run(path, "--transition_checkpoint")
+    except RunError as e:
+        raise UsageError(str(e)) from None
+    if run.step is not None:
+        return run.root, run.step
+    steps = checkpoint_steps(run.root)
+    if not steps:
+        raise UsageError(f"checkpoint {run.root!r} has no checkpoints/<step> folder")
+    return run.root, steps[-1]
 
 
 def step_dir(workdir: str, step: int) -> str:
@@ -535,11 +524,17 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     for handler in logging.getLogger().handlers:  # Beam's import-time note on GCP clients
         handler.addFilter(lambda record: "apitools not found" not in record.getMessage())
+    from pipeline import signals
+
     try:
-        run(args)
+        with signals.raise_on_sigterm():
+            run(args)
     except UsageError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except signals.Terminated:
+        print("terminated (SIGTERM); rerun the same command to continue", file=sys.stderr)
+        return signals.EXIT_SIGTERM
     except KeyboardInterrupt:
         print("interrupted; rerun the same command to continue", file=sys.stderr)
         return 130

@@ -56,6 +56,7 @@ import time
 from collections.abc import Callable
 
 from configs.loading import apply_overrides, load_config
+from runstore.runs import latest_step as checkpoint_step
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 STAGES = ("collect", "dataset", "frame", "codes", "state", "prior", "baselines", "mbre")
@@ -338,15 +339,6 @@ def _episode_names(directory: str) -> list[str]:
 
 
 # ---------------------------------------------------------------- completeness
-
-
-def checkpoint_step(workdir: str) -> int | None:
-    """Latest ``workdir/checkpoints/<step>`` (None without one)."""
-    d = os.path.join(workdir, "checkpoints")
-    if not os.path.isdir(d):
-        return None
-    steps = [int(n) for n in os.listdir(d) if n.isdigit()]
-    return max(steps) if steps else None
 
 
 def _learner_done(workdir: str, num_steps: int) -> str | None:

@@ -4,10 +4,11 @@ Each function is a node target ``fn(ctx, **kwargs)`` (``pipeline.program``);
 kwargs are JSON data so the same node runs as a local process or a Ray actor.
 
 * ``replay_server_node``: a Reverb server with the window table; it publishes
-  ``replay.address``, checkpoints its table soon after the first inserts, then
-  at intervals doubling up to ``checkpoint_every_s``, and when stopped. A
-  restarted server restores the latest checkpoint (a crash loses the inserts
-  since then).
+  ``replay.address`` (and ``replay.restored``: items restored, seconds Reverb
+  took to load them, wall time), checkpoints its table soon after the first
+  inserts, then at intervals doubling up to ``checkpoint_every_s``, and when
+  stopped. A restarted server restores the latest checkpoint (a crash loses
+  the inserts since then).
 * ``feeder_node``: streams windows from the TFRecords into the table (one
   shard of the records per feeder worker).
 * ``code_labelling_node``: the Beam labelling job between the stages (skipped
@@ -20,7 +21,10 @@ Feeders and learners follow a restarted server (``pipeline.replay.follow``): whe
 their server stops answering they look ``replay.address`` up again and go on
 with the new server; a bounded feeder refills what a restored table lacks; a
 learner waiting for the table logs its item counts (``replay.sample_timeout_s``,
-``replay.wait_log_s`` in ``configs.data``).
+``replay.wait_log_s`` in ``configs.data``); no server answering at the
+registry's address for ``replay.connect_timeout_s`` ends the feeder or learner
+with an error naming the node and the address. A stopped node (the program's stop,
+SIGTERM) ends a learner's wait for a batch, and the learner saves a checkpoint.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from __future__ import annotations
 import logging
 import socket
 import threading
+import time
 
 import ml_collections
 
@@ -94,6 +99,7 @@ def replay_server_node(
     config = data_config(data)
     table = config.replay.table
     checkpointer = reverb.checkpointers.DefaultCheckpointer(checkpoint_dir)
+    began = time.time()
     server = reverb.Server(
         [tables.make_window_table(config)], port=port or None, checkpointer=checkpointer
     )
@@ -107,6 +113,11 @@ def replay_server_node(
     log.info("replay server at %s, table %s restored with %d items", address, table, size)
     ctx.publish(replay_key(ctx.name), address)
     ctx.publish(f"{ctx.name}.restored_size", size)
+    # when the table was back and how long Reverb took to load it (seconds; chaos runs)
+    ctx.publish(
+        f"{ctx.name}.restored",
+        {"size": size, "restore_s": round(time.time() - began, 3), "time": time.time()},
+    )
     checkpointed = inserts()  # what is in the table now is on disk already
     interval = min(first_checkpoint_s, checkpoint_every_s)
     try:
@@ -162,29 +173,55 @@ def feeder_node(
         max_items,
         lookup_address=lambda: ctx.lookup(key),
         keep_filled=max_items is not None,
-        wait_log_s=config.replay.get("wait_log_s", 10.0),
+        wait_log_s=config.replay.wait_log_s,
+        connect_timeout_s=config.replay.connect_timeout_s,
+        node=ctx.name,
     )
     log.info("feeder %d inserted %d items", worker_index, inserted)
     while max_items is not None and not ctx.sleep(1.0):
         pass  # a bounded feeder stays up (as a service) until the program stops
 
 
+def close_when_stopped(ctx, iterator, poll_s: float = 0.25):
+    """Closes ``iterator`` (a ``BatchIterator``) once the node should stop; returns it.
+
+    A learner waiting for a batch (a Reverb sample, a table below its minimum
+    size) then gets StopIteration, and its loop, which saw the SIGTERM, saves a
+    checkpoint and stops (``learners.common.training``).
+    """
+
+    def watch():
+        while not iterator.closed:
+            if ctx.sleep(poll_s):
+                iterator.close()
+                return
+
+    threading.Thread(target=watch, daemon=True, name=f"close-on-stop-{ctx.name}").start()
+    return iterator
+
+
 def reverb_iterator(ctx, replay: str, batch_size: int, data: dict | None = None):
-    """The learners' data path: batches sampled from the table of replay node ``replay``."""
+    """The learners' data path: batches sampled from the table of replay node ``replay``.
+
+    The iterator ends (StopIteration) when the node is stopped (``close_when_stopped``).
+    """
     from pipeline.replay.iterators import ReverbBatchIterator
 
     config = data_config(data)
     key = replay_key(replay)
-    return ReverbBatchIterator(
+    iterator = ReverbBatchIterator(
         ctx.lookup(key),
         config.replay.table,
         batch_size,
         prefetch=config.batches.prefetch,
-        sampler_threads=config.batches.get("sampler_threads", 2),
+        sampler_threads=config.batches.sampler_threads,
         lookup_address=lambda: ctx.lookup(key),
-        sample_timeout_s=config.replay.get("sample_timeout_s", 30.0),
-        wait_log_s=config.replay.get("wait_log_s", 10.0),
+        sample_timeout_s=config.replay.sample_timeout_s,
+        wait_log_s=config.replay.wait_log_s,
+        connect_timeout_s=config.replay.connect_timeout_s,
+        node=ctx.name,
     )
+    return close_when_stopped(ctx, iterator)
 
 
 def transitions_from_windows(batch: dict) -> dict:
@@ -217,8 +254,10 @@ def state_vqvae_learner_node(
     valid_records: str | None = None,
     num_steps: int | None = None,
 ) -> None:
-    """Stage one: the state VQVAE trained from Reverb windows (resumes from workdir)."""
+    """Stage one: the state VQVAE trained from Reverb windows (resumes from workdir);
+    the node's stop signal (or SIGTERM) saves a checkpoint and ends it."""
     from configs import state_vqvae as vq_configs
+    from learners.common.loop import MappedIterator
     from learners.state_vqvae import data as vq_data
     from learners.state_vqvae.learner import StateVQVAELearner
 
@@ -227,21 +266,26 @@ def state_vqvae_learner_node(
         config.update_from_flattened_dict(_flatten(overrides))
     learner = StateVQVAELearner(config)
     dcfg = data_config(data)
-    group = dcfg.replay.get("windows_per_item", 1)  # Reverb items hold this many windows
+    group = dcfg.replay.windows_per_item  # Reverb items hold this many windows
     wanted = max(1, config.batch_size // (dcfg.windows.length - 1))
     windows_per_batch = -(-wanted // group) * group
 
     def make_iterator(start_step):
         del start_step  # replay sampling is not step-indexed; resuming restores the state
-        for batch in reverb_iterator(ctx, replay, windows_per_batch, data):
-            yield transitions_from_windows(batch)
+        batches = reverb_iterator(ctx, replay, windows_per_batch, data)
+        return MappedIterator(batches, transitions_from_windows)  # closing it closes Reverb's
 
     make_valid = None
     if valid_records:
         valid = vq_data.records_transitions(valid_records, config.data.valid_max_games or 300)
         make_valid = lambda: vq_data.sequential_batches(valid, 1024)  # noqa: E731
     learner.train(
-        make_iterator, workdir, num_steps=num_steps, make_valid_batches=make_valid, log_fn=log.info
+        make_iterator,
+        workdir,
+        num_steps=num_steps,
+        make_valid_batches=make_valid,
+        log_fn=log.info,
+        should_stop=ctx.should_stop,
     )
 
 
@@ -278,7 +322,8 @@ def transition_learner_node(
     data: dict | None = None,
     num_steps: int | None = None,
 ) -> None:
-    """Stage two: a transition model (any planning path) trained from Reverb windows."""
+    """Stage two: a transition model (any planning path) trained from Reverb windows;
+    the node's stop signal (or SIGTERM) saves a checkpoint and ends it."""
     from configs import transition as transition_configs
     from learners.transition.learner import TransitionLearner
 
@@ -287,7 +332,8 @@ def transition_learner_node(
         config.update_from_flattened_dict(_flatten(overrides))
     learner = TransitionLearner(config)
     learner.train(
-        lambda start: iter(reverb_iterator(ctx, replay, config.batch_size, data)),
+        lambda start: reverb_iterator(ctx, replay, config.batch_size, data),
         workdir,
         num_steps=num_steps,
+        should_stop=ctx.should_stop,
     )

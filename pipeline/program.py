@@ -12,7 +12,8 @@ Nodes find each other through a registry (``ctx.publish`` / ``ctx.lookup``):
 the replay server publishes its address, feeders and learners look it up. The
 launchers (``pipeline.launchers``) start the nodes as local processes or Ray
 actors, restart crashed nodes up to ``max_restarts`` times, and stop every node
-on Ctrl-C.
+on Ctrl-C or SIGTERM (``pipeline.signals``), which a node sees as
+``ctx.should_stop()``.
 """
 
 from __future__ import annotations
@@ -29,6 +30,21 @@ SERVICE = "service"
 JOB = "job"
 
 
+_BUILTIN_RESOURCES = ("CPU", "GPU", "memory", "object_store_memory")
+
+
+def _check_resources(node: str, field: str, resources: Mapping[str, float]) -> None:
+    """Raises ValueError naming ``node`` unless ``resources`` maps custom names to amounts > 0."""
+    for name, amount in dict(resources).items():
+        if not isinstance(name, str) or not name or name in _BUILTIN_RESOURCES:
+            raise ValueError(
+                f"node {node!r}: {field} names {name!r}; custom resource names only "
+                f"(not {', '.join(_BUILTIN_RESOURCES)}: num_cpus asks for CPUs)"
+            )
+        if isinstance(amount, bool) or not isinstance(amount, (int, float)) or amount <= 0:
+            raise ValueError(f"node {node!r}: {field}[{name!r}] = {amount!r} is not an amount > 0")
+
+
 @dataclasses.dataclass(frozen=True)
 class NodeSpec:
     """One node of the program.
@@ -42,6 +58,14 @@ class NodeSpec:
       after: names of JOB nodes that must finish before this node starts
         (stages: state VQVAE, then code labelling, then the transition model).
       num_cpus: CPUs the node asks for (Ray scheduling).
+      resources: custom Ray resources the node needs, name -> amount (e.g.
+        ``{"worker_node": 1}`` of a Ray node started with ``ray start
+        --resources '{"worker_node": 1}'``): it runs only on a Ray node that
+        offers them, and after that node is lost it waits for another one.
+      prefer_resources: custom Ray resources of the Ray node the node prefers:
+        it starts on a live Ray node that offers them (without taking them),
+        and a restart after that Ray node is lost goes to any node with room.
+        The local launcher ignores both.
     """
 
     name: str
@@ -51,12 +75,16 @@ class NodeSpec:
     max_restarts: int = 3
     after: tuple[str, ...] = ()
     num_cpus: float = 1.0
+    resources: Mapping[str, float] = dataclasses.field(default_factory=dict)
+    prefer_resources: Mapping[str, float] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
         if self.role not in (SERVICE, JOB):
             raise ValueError(f"node {self.name!r}: role must be 'service' or 'job'")
         if ":" not in self.target:
             raise ValueError(f"node {self.name!r}: target {self.target!r} is not 'module:function'")
+        for field in ("resources", "prefer_resources"):
+            _check_resources(self.name, field, getattr(self, field))
 
     def resolve(self) -> Callable:
         module_name, _, fn_name = self.target.partition(":")

@@ -6,11 +6,13 @@ the trained encoder's codes to the trajectories; only for VQ planning paths),
 ``transition`` (its own replay server and feeders over the labelled records +
 the transition learner), and a continuous ``evaluator`` watching the
 transition learner's checkpoints. ``build_program(config, stages)`` keeps only
-the named stages (their services included).
+the named stages (their services included); ``config.placement`` names the Ray
+resources a node needs or prefers (``NodeSpec.resources``, ``prefer_resources``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import ml_collections
@@ -34,7 +36,7 @@ def _replay_nodes(
             "rate_limiter": {"min_size_to_sample": config.replay_min_size},
             "max_size": config.replay_max_size,
             "windows_per_item": config.windows_per_item,
-            "item_format": config.get("replay_item_format", "columns"),
+            "item_format": config.replay_item_format,
         },
     }
     nodes = [
@@ -61,7 +63,7 @@ def _replay_nodes(
                     "worker_index": i,
                     "num_workers": config.num_feeders,
                     "data": data,
-                    "max_items": config.get("feeder_max_items"),
+                    "max_items": config.feeder_max_items,
                 },
                 role=SERVICE,
                 after=after,
@@ -174,4 +176,33 @@ def build_program(config: ml_collections.ConfigDict, stages: tuple[str, ...] = S
                 role=SERVICE,
             )
         )
-    return Program(config.name, tuple(nodes), wd)
+    return Program(config.name, tuple(_placed(nodes, config, stages)), wd)
+
+
+_PLACEMENT_KEYS = ("resources", "prefer_resources")
+
+
+def _placed(nodes: list[NodeSpec], config, stages: tuple[str, ...]) -> list[NodeSpec]:
+    """``nodes`` with the Ray placement of ``config.placement``.
+
+    ``config.placement``: node name -> {"resources": {NAME: amount},
+    "prefer_resources": {NAME: amount}} (see ``NodeSpec``); a name of a node of
+    a stage not run here is skipped, one of no stage is an error.
+    """
+    placement = config.placement.to_dict()
+    names = {n.name for n in nodes}
+    if set(placement) - names and stages != STAGES:
+        names |= {n.name for n in build_program(config, STAGES).nodes}
+    unknown = sorted(set(placement) - names)
+    if unknown:
+        raise ValueError(f"placement names unknown node(s) {unknown}; nodes: {sorted(names)}")
+    placed = []
+    for node in nodes:
+        fields = placement.get(node.name, {})
+        bad = sorted(set(fields) - set(_PLACEMENT_KEYS))
+        if bad:
+            raise ValueError(
+                f"placement.{node.name}: unknown key(s) {bad}; expected {_PLACEMENT_KEYS}"
+            )
+        placed.append(dataclasses.replace(node, **fields))
+    return placed

@@ -8,15 +8,17 @@ import random
 import chess
 import pytest
 
+from configs.paths import ENV_VAR, chess_corpus
+
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SHARED_CHESS = os.path.join(os.path.dirname(REPO_ROOT), "shared", "data", "chess")
+SHARED_CHESS = chess_corpus()  # the PGN corpus under the data root (configs/paths.py)
 
 
 def shared_chess_file(name: str) -> str:
-    """Path of a file of the shared corpus; skips the test when it is absent."""
+    """Path of a file of the corpus under the data root; skips the test when it is absent."""
     path = os.path.join(SHARED_CHESS, name)
     if not os.path.exists(path):
-        pytest.skip(f"shared corpus file {path} not present")
+        pytest.skip(f"corpus file {path} not present (set {ENV_VAR}, see README)")
     return path
 
 

@@ -3,8 +3,11 @@
 ``ModelBundle.load(path)`` accepts a learner workdir (``config.json`` +
 ``checkpoints/<step>``) or one step folder ``.../checkpoints/<step>``, of the
 transition learner or of the trunk learner (``learners.trunk``; path "trunk":
-``root`` only, no dynamics, so no search or one-step values). It exposes
-the functions the agents need, all batched over B positions:
+``root`` only, no dynamics, so no search or one-step values). It reads the
+step and parameters only (``runstore.restore.restore_fields``: no optimiser is
+built and its state is not read; an unreadable newest step falls back to the
+previous one, with a warning). It exposes the functions the agents need, all
+batched over B positions:
 
 * ``root(obs int32 [B, 72]) -> RootFnOutput`` (policy logits [B, 4672], value [B],
   embedding [B, 8, 8, H]);
@@ -20,13 +23,10 @@ the functions the agents need, all batched over B positions:
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
 from functools import cached_property
 
 import jax
 import jax.numpy as jnp
-import ml_collections
 import numpy as np
 
 from actors.mcts import (
@@ -36,54 +36,24 @@ from actors.mcts import (
     RootFnOutput,
     control_flow,
 )
-from learners.common.checkpointing import Checkpointer
-from learners.transition.learner import TransitionLearner
-from learners.trunk.learner import TrunkLearner
 from networks.chess_state import NUM_ACTIONS
+from networks.planning_model import PlanningModel
 from networks.transition_model import joint_code_logits, split_joint_code, top_joint_codes
+from runstore.restore import restore_fields
+from runstore.runs import find_run
 
 DEFAULT_CHANCE_TOP_K = 32
 
 
-def _find_run(path: str) -> tuple[str, int | None]:
-    """(workdir, step or None for the latest) of a workdir or a step folder."""
-    path = os.path.abspath(path)
-    if os.path.isfile(os.path.join(path, "config.json")):
-        return path, None
-    parent = os.path.dirname(path)
-    if os.path.basename(parent) == "checkpoints" and os.path.basename(path).isdigit():
-        workdir = os.path.dirname(parent)
-        if os.path.isfile(os.path.join(workdir, "config.json")):
-            return workdir, int(os.path.basename(path))
-    raise FileNotFoundError(
-        f"checkpoint {path!r} is neither a learner workdir (with config.json) nor a "
-        "step folder WORKDIR/checkpoints/<step>"
-    )
-
-
-def is_trunk_config(config) -> bool:
-    """Whether a run's config is the trunk learner's (it has no planning ``path``)."""
-    return config.get("kind") == "trunk" or "path" not in config
-
-
-def dummy_window(config: ml_collections.ConfigDict) -> dict:
-    """A zero window batch of the learner's shapes (to build parameter structures)."""
-    m = config.unroll_steps
-    return {
-        "observation": np.zeros((1, m, 72), np.int32),
-        "action": np.zeros((1, m), np.int32),
-        "policy_mask": np.ones((1, m), np.float32),
-        "reward": np.zeros((1, m), np.float32),
-        "value_target": np.zeros((1, m), np.float32),
-        "codes": np.zeros((1, m, max(config.model.num_codebooks, 1)), np.int32),
-    }
-
-
 @dataclasses.dataclass
 class ModelBundle:
-    """Network, parameters and jitted functions of one transition-model checkpoint."""
+    """Model, parameters and jitted functions of one transition-model checkpoint.
 
-    learner: TransitionLearner
+    ``model``: anything with the run's ``config``, ``path``, ``spec`` and
+    ``network`` (a ``networks.planning_model.PlanningModel``, or a learner).
+    """
+
+    model: PlanningModel
     params: dict
     step: int
     source: str
@@ -91,41 +61,23 @@ class ModelBundle:
 
     @classmethod
     def load(cls, path: str) -> ModelBundle:
-        workdir, step = _find_run(path)
-        with open(os.path.join(workdir, "config.json")) as f:
-            config = ml_collections.ConfigDict(json.load(f))
-        if is_trunk_config(config):
-            learner = TrunkLearner(config)
-            target = learner.init(
-                {
-                    "observation": np.zeros((1, 72), np.int32),
-                    "action": np.zeros(1, np.int32),
-                    "value": np.zeros(1, np.float32),
-                }
-            )
-        else:
-            learner = TransitionLearner(config)
-            target = learner.init(dummy_window(config))
-        checkpointer = Checkpointer(
-            os.path.join(workdir, "checkpoints"), save_every=0, async_save=False
-        )
-        try:
-            state = checkpointer.restore(target, step)
-        finally:
-            checkpointer.close()
-        return cls(learner, state.params, int(state.step), path)
+        run = find_run(path)
+        model = PlanningModel.from_config(run.config())
+        saved, step = restore_fields(run.checkpoints, ("step", "params"), run.step)
+        params = jax.tree_util.tree_map(jnp.asarray, saved["params"])
+        return cls(model, params, int(saved["step"]), path)
 
     @property
     def path(self) -> str:
-        return self.learner.path
+        return self.model.path
 
     @property
     def spec(self):
-        return self.learner.spec
+        return self.model.spec
 
     @property
     def network(self):
-        return self.learner.network
+        return self.model.network
 
     @property
     def stochastic(self) -> bool:

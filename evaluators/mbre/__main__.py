@@ -53,7 +53,7 @@ NORMALISATION = (
 def _write_tensorboard(config, out: str, results: dict, strip: np.ndarray) -> None:
     """Final MBRE per model (scalars) and the rollout strip (image) under ``out/tensorboard``
     at step ``config.step`` (e.g. the evaluated checkpoint's step, for dashboards)."""
-    if not config.get("tensorboard", False):
+    if not config.tensorboard:
         return
     writer = SummaryWriter(os.path.join(out, "tensorboard"), tensorboard=True)
     try:
@@ -67,8 +67,8 @@ def _write_tensorboard(config, out: str, results: dict, strip: np.ndarray) -> No
             scalars[f"mbre/{tag}/frames_per_second"] = r["frames_per_second"]
             for kind, q in r.get("reconstruction", {}).items():
                 scalars[f"mbre/{tag}/reconstruction_psnr/{kind}"] = q["psnr_db"]
-        writer.scalars(int(config.get("step", 0)), scalars)
-        writer.images(int(config.get("step", 0)), {"mbre/rollouts": strip})
+        writer.scalars(int(config.step), scalars)
+        writer.images(int(config.step), {"mbre/rollouts": strip})
     finally:
         writer.close()
 
@@ -88,7 +88,7 @@ def run(config, out: str, log_fn=print) -> dict:
         np.random.default_rng(config.seed),
         chunk=config.sample_chunk,
     )
-    if config.get("reconstruction", True):
+    if config.reconstruction:
         scored = reconstruction.evaluate(
             models, episodes, config.t_max, np.random.default_rng([config.seed, 1])
         )

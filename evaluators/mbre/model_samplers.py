@@ -98,6 +98,7 @@ class MazeVQSampler:
     ):
         from learners.frame_vqvae.encoding import FrameCoder, resolve_checkpoint
         from learners.maze_vq import sampling
+        from runstore.runs import checkpoint_step
 
         self._sampling = sampling
         self.num_samples = _optional_int(k, "k")
@@ -116,9 +117,8 @@ class MazeVQSampler:
             raise ValueError(f"frame_vqvae {frame_dir!r}: {e}") from e
         if not {"model", "vq"} <= set(config) or "frame_size" not in config.model:
             raise ValueError(f"frame_vqvae {frame_dir!r}: config.json is not a frame VQVAE config")
-        _, frame_at = sampling.checkpoint_step(
-            os.path.dirname(manager_dir), _optional_int(frame_step, "frame_step", 0), "frame_vqvae"
-        )
+        frame_at = _optional_int(frame_step, "frame_step", 0)  # None: the newest readable
+        checkpoint_step(os.path.dirname(manager_dir), frame_at, "frame_vqvae")  # or names it
         self.coder = FrameCoder(frame_dir, step=frame_at).load()
         state_mc = self.model.state_learner.model_config
         if (self.coder.grid_size, self.coder.num_codes) != (

@@ -5,7 +5,8 @@
   ``WORKDIR/budget.json`` so a resumed run continues the count from the
   checkpoint it restored.
 * ``StopOnSigterm``: turns SIGTERM into ``requested = True`` so a loop can save
-  and stop between steps.
+  and stop between steps; ``sigterm_received()`` tells whether any of them has
+  seen SIGTERM in this process (so a data source can end a learner's wait).
 """
 
 from __future__ import annotations
@@ -16,9 +17,15 @@ import signal
 import threading
 import time
 
-from learners.common.checkpointing import write_json
+from runstore.checkpoints import write_json
 
 CLOCKS = {"wall": time.time, "process": time.process_time}
+_RECEIVED = threading.Event()  # set by every StopOnSigterm handler of this process
+
+
+def sigterm_received() -> bool:
+    """Whether SIGTERM reached a ``StopOnSigterm`` handler of this process."""
+    return _RECEIVED.is_set()
 
 
 class TrainingBudget:
@@ -67,6 +74,7 @@ class StopOnSigterm:
 
     def _handle(self, signum, frame):
         self.requested = True
+        _RECEIVED.set()
 
     def restore(self) -> None:
         if self._previous is not None:

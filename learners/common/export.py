@@ -23,7 +23,7 @@ import sys
 import jax
 import numpy as np
 
-from learners.common.checkpointing import Checkpointer
+from runstore.checkpoints import Checkpointer
 
 OPT_STATE_KEY = "opt_state"
 
@@ -41,7 +41,7 @@ def zero_opt_state(tree: dict) -> dict:
 
 def export_run(run_dir: str, out_dir: str, step: int | None = None) -> int:
     """Writes ``out_dir/config.json`` and ``out_dir/checkpoints/STEP`` (optimiser state
-    zeroed) of ``run_dir``'s step ``step`` (default latest); returns the step.
+    zeroed) of ``run_dir``'s step ``step`` (default the newest readable); returns the step.
 
     ValueError naming the path if ``run_dir`` is not a learner run or ``out_dir``
     already holds a checkpoint (nothing is overwritten).
@@ -54,11 +54,8 @@ def export_run(run_dir: str, out_dir: str, step: int | None = None) -> int:
     if os.path.isdir(out_ckpt) and os.listdir(out_ckpt):
         raise ValueError(f"out {out_dir!r}: already has checkpoints; not overwriting")
     source = Checkpointer(ckpt_dir, save_every=0)
-    try:
-        step = source.latest_step() if step is None else int(step)
-        if step is None:
-            raise ValueError(f"run {run_dir!r}: no checkpoint in {ckpt_dir}")
-        tree = source.restore_raw(step)
+    try:  # the newest readable step unless one is named
+        tree, step = source.restore_newest(source.restore_raw, None if step is None else int(step))
     finally:
         source.close()
     slim = zero_opt_state(tree)

@@ -1,7 +1,8 @@
 """Train-loop helpers shared by learners: prefetching, timing, windowed usage.
 
 * ``Prefetcher`` pulls batches from any iterator in a background thread into a
-  bounded queue, so host-side data work overlaps the device step.
+  bounded queue, so host-side data work overlaps the device step; ``close``
+  (and ``close_iterator`` for any batch iterator) also closes the source.
 * ``StepTimer`` splits wall time into "waiting for data" and the rest, giving
   steps/s and the data-wait fraction of a logging interval.
 * ``WindowedUsage`` accumulates code-assignment counts over the last ``window``
@@ -20,6 +21,7 @@ from typing import Any
 import numpy as np
 
 _END = object()
+_JOIN_S = 2.0  # how long close waits for a producer thread inside its source
 
 
 class Prefetcher:
@@ -60,7 +62,31 @@ class Prefetcher:
         return item
 
     def close(self):
+        """Stops the producer thread and closes the source iterator (if it has ``close``)."""
         self._stop.set()
+        if not _try_close(self._iterator):  # a generator the producer is running now
+            self._thread.join(timeout=_JOIN_S)
+            _try_close(self._iterator)
+
+
+def _try_close(iterator: Any) -> bool:
+    """Calls ``iterator.close()`` if there is one; False if it is a generator that is
+    executing (in another thread) and cannot be closed yet."""
+    close = getattr(iterator, "close", None)
+    if close is None:
+        return True
+    try:
+        close()
+    except ValueError:  # "generator already executing"
+        return False
+    return True
+
+
+def close_iterator(iterator: Any) -> None:
+    """Closes a batch iterator (a ``Prefetcher`` and its source, a generator, a Reverb
+    iterator: its sampler threads stop); anything without ``close`` is left as is."""
+    if iterator is not None:
+        _try_close(iterator)
 
 
 class StepTimer:
@@ -111,3 +137,21 @@ class WindowedUsage:
             return np.zeros(0)
         total = np.sum(np.stack(self._counts), axis=0)
         return np.mean(total > 0, axis=-1)
+
+
+class MappedIterator:
+    """``fn(item)`` for each item of ``source``; ``close`` closes ``source`` (a Reverb
+    iterator's sampler threads stop), from any thread."""
+
+    def __init__(self, source: Iterator[Any], fn):
+        self._source = source
+        self._fn = fn
+
+    def __iter__(self):
+        return self
+
+    def __next__(self):
+        return self._fn(next(self._source))
+
+    def close(self) -> None:
+        close_iterator(self._source)

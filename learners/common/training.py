@@ -1,15 +1,19 @@
 """The resumable training loop shared by the learners (generic).
 
-``run_training`` is the skeleton every learner used to repeat:
+``run_training`` is the skeleton every learner used to repeat (``train_learner``
+runs it with a learner's interface, ``learners.common.interface``):
 
 1. With a ``workdir``: a ``Checkpointer`` on ``workdir/checkpoints``, a
    ``SummaryWriter`` on ``workdir`` (``metrics.jsonl`` + TensorBoard) and a
    ``config.json`` snapshot. Without one: no checkpoints, logs or snapshot.
-2. ``start`` = latest checkpointed step (0 if none); ``make_iterator(start)``
-   yields the batches from that step on, optionally through a ``Prefetcher``.
-3. The first batch fixes shapes for ``init(batch)``; the latest checkpoint is
-   restored into that state, or (fresh run) ``on_fresh_start(state)`` may
-   replace it (e.g. a warm start). The first batch is then trained on.
+2. ``init(dummy_batch)`` builds a fresh state (the learner's ``dummy_batch()``
+   fixes shapes); the newest readable checkpoint is restored into it (an
+   unreadable newer step, truncated or corrupt, is named in the log, moved to
+   ``workdir/unreadable_checkpoints`` and the previous step restored), or
+   (fresh run) ``on_fresh_start(state)`` may replace it (e.g. a warm start).
+3. ``make_iterator(start)``, ``start`` the restored step (0 if none), yields the
+   batches from that step on, optionally through a ``Prefetcher``; it is the
+   only iterator the loop asks for, and it is closed at the end.
 4. Per step: ``state, metrics = train_step(state, prepare(batch))``; metrics
    named in ``sum_keys`` are summed (on device) over the log interval.
 5. Every ``log_every`` steps and at the last step: the ``train/`` scalars are
@@ -25,11 +29,13 @@
 7. ``ckpt.maybe_save(step, state)`` (every ``checkpoint_every`` steps); at the
    end a final save (unless that step is saved already), then everything is
    closed and the final state returned.
-8. The loop also ends early, after a final save, when SIGTERM arrives (main
-   thread only) or when ``config.max_train_seconds`` > 0 and the run has used
-   that many seconds of ``config.budget_clock`` ("wall" or "process" CPU
-   seconds), counted across resumes in ``workdir/budget.json``
-   (``learners.common.budget``).
+8. The loop also ends early, after a final save, when ``should_stop()`` says so
+   (a program node's stop signal), when SIGTERM arrives (main thread only; a
+   wait for a batch ends when the data source then ends, e.g. one that watches
+   ``budget.sigterm_received()``) or when
+   ``config.max_train_seconds`` > 0 and the run has used that many seconds of
+   ``config.budget_clock`` ("wall" or "process" CPU seconds), counted across
+   resumes in ``workdir/budget.json`` (``learners.common.budget``).
 
 A run stopped after any step and restarted continues from its latest checkpoint
 with the same state, so if ``train_step`` is a pure function of (state, batch)
@@ -37,10 +43,12 @@ and the batches depend only on the step, a resumed run equals an uninterrupted
 one. The loop keeps no state of its own across a restart (the per-interval sums
 and the caller's windows start afresh).
 
-Config fields read: ``num_steps`` (unless ``num_steps`` is passed), ``log_every``,
-``eval_every``, ``checkpoint_every``, ``keep_checkpoints``, ``tensorboard``
-(only with a ``workdir``), ``prefetch`` (optional, 0 / absent: no prefetching),
-``max_train_seconds`` and ``budget_clock`` (optional; need a ``workdir``).
+Config fields read (every learner config defines them): ``num_steps`` (unless
+``num_steps`` is passed), ``log_every``, ``eval_every``, ``checkpoint_every``,
+``keep_checkpoints``, ``tensorboard`` (only with a ``workdir``), ``prefetch`` (0:
+no prefetching), ``max_train_seconds`` (0: no budget) and ``budget_clock`` (read
+only with a budget and a ``workdir``), ``peak_flops`` (only with
+``flops_per_step``); ``interval_usage`` reads ``usage_window``.
 """
 
 from __future__ import annotations
@@ -53,9 +61,9 @@ import jax
 import numpy as np
 
 from learners.common.budget import StopOnSigterm, TrainingBudget
-from learners.common.checkpointing import Checkpointer, write_json
-from learners.common.loop import Prefetcher, StepTimer, WindowedUsage
+from learners.common.loop import Prefetcher, StepTimer, WindowedUsage, close_iterator
 from learners.common.summary import SummaryWriter
+from runstore.checkpoints import Checkpointer, write_json
 
 Batch = Mapping[str, Any]
 Metrics = Mapping[str, Any]
@@ -91,9 +99,9 @@ def default_eval_line(step: int, scalars: Mapping[str, float]) -> str:
 
 
 def interval_usage(config) -> WindowedUsage:
-    """Code-usage window of ``config.usage_window`` steps (default 1) counted in log
-    intervals of ``config.log_every`` steps (one ``add`` per log line)."""
-    return WindowedUsage(max(1, config.get("usage_window", 1) // max(1, config.log_every)))
+    """Code-usage window of ``config.usage_window`` steps counted in log intervals of
+    ``config.log_every`` steps (one ``add`` per log line)."""
+    return WindowedUsage(max(1, config.usage_window // max(1, config.log_every)))
 
 
 def run_training(
@@ -116,8 +124,15 @@ def run_training(
     samples_per_step: int | None = None,
     flops_per_step: float | None = None,
     config_snapshot: Mapping[str, Any] | None = None,
+    dummy_batch: Batch | None,
+    should_stop: Callable[[], bool] | None = None,
+    record_budget: bool = False,
+    samples_name: str = "samples",
+    prefetch: int | None = None,
+    tensorboard: bool | None = None,
 ):
-    """Trains from the latest checkpoint of ``workdir`` up to ``num_steps``; returns the state.
+    """Trains from the newest readable checkpoint of ``workdir`` up to ``num_steps``; returns
+    the state.
 
     Args:
       config: a ConfigDict with the fields listed in the module docstring.
@@ -150,45 +165,70 @@ def run_training(
       flops_per_step: FLOPs of one train step; adds ``flops_per_sec`` and, with
         ``config.peak_flops``, ``flop_utilisation`` (fraction of that peak).
       config_snapshot: what ``config.json`` holds (default ``config.to_dict()``).
+      dummy_batch: what ``init`` builds the state from (``learner.dummy_batch()``),
+        before any data is asked for.
+      should_stop: polled after every step (e.g. a program node's stop signal):
+        True saves and stops, as SIGTERM does.
+      record_budget: keep ``budget.json`` and ``budget_seconds`` even without a
+        ``max_train_seconds`` limit.
+      samples_name: ``samples_per_step`` gives ``<samples_name>_per_sec``.
+      prefetch, tensorboard: override ``config.prefetch`` / ``config.tensorboard``.
     """
     if make_valid_batches is not None and evaluate is None:
         raise ValueError("make_valid_batches without an evaluate hook")
     c = config
     num_steps = c.num_steps if num_steps is None else num_steps
     prepare = prepare or (lambda batch: batch)
+    prefetch = c.prefetch if prefetch is None else prefetch
     ckpt = writer = None
     if workdir:
         ckpt = Checkpointer(f"{workdir}/checkpoints", c.checkpoint_every, c.keep_checkpoints)
-        writer = SummaryWriter(workdir, tensorboard=c.tensorboard)
+        writer = SummaryWriter(
+            workdir, tensorboard=c.tensorboard if tensorboard is None else tensorboard
+        )
         snapshot = c.to_dict() if config_snapshot is None else config_snapshot
         write_json(f"{workdir}/config.json", snapshot)
     iterator = None
     stop = StopOnSigterm()  # before any data thread starts
+
+    def stop_reason() -> str | None:
+        if stop.requested:
+            return "SIGTERM"
+        if should_stop is not None and should_stop():
+            return "stop requested"
+        return None
+
     try:
-        start = ckpt.latest_step() if ckpt is not None else None
-        start = 0 if start is None else int(start)
-        iterator = make_iterator(start)
-        if c.get("prefetch", 0):
-            iterator = Prefetcher(iterator, c.prefetch)
-        timer = StepTimer()
-        batch = timer.timed_next(iterator)
-        state = init(batch)
-        if ckpt is not None and start > 0:
-            state = ckpt.restore(state, start)
+        state = init(dummy_batch)
+        if ckpt is not None and ckpt.latest_step() is not None:
+            state, start = ckpt.restore_newest(
+                lambda s: ckpt.restore(state, s), log_fn=log_fn, set_aside=True
+            )
             if log_fn:
                 log_fn(f"resumed from step {start}")
         elif on_fresh_start is not None:
             state = on_fresh_start(state)
-        sums: dict[str, Any] = {}
         step = int(state.step)
-        max_seconds = float(c.get("max_train_seconds", 0.0) or 0.0)
+        iterator = make_iterator(step)
+        if prefetch:
+            iterator = Prefetcher(iterator, prefetch)
+        timer = StepTimer()
+        sums: dict[str, Any] = {}
+        max_seconds = float(c.max_train_seconds or 0.0)
         budget = None
-        if workdir and max_seconds > 0:
-            budget = TrainingBudget(workdir, c.get("budget_clock", "wall"), step)
+        if workdir and (max_seconds > 0 or record_budget):
+            budget = TrainingBudget(workdir, c.budget_clock, step)
         t_log = time.time()
         while step < num_steps:
-            if batch is None:
+            try:
                 batch = timer.timed_next(iterator)
+            except StopIteration:
+                reason = stop_reason()
+                if reason is None:  # data ran out: the caller's error
+                    raise
+                if log_fn:  # the data source ended its wait on a stop
+                    log_fn(f"{reason} while waiting for a batch: saving step {step}")
+                break
             state, metrics = train_step(state, prepare(batch))
             batch = None
             step += 1
@@ -205,10 +245,10 @@ def run_training(
                 timing = timer.summary()
                 scalars.update(timing)
                 if samples_per_step is not None:
-                    scalars["samples_per_sec"] = timing["steps_per_sec"] * samples_per_step
+                    scalars[f"{samples_name}_per_sec"] = timing["steps_per_sec"] * samples_per_step
                 if flops_per_step:
                     scalars["flops_per_sec"] = timing["steps_per_sec"] * flops_per_step
-                    if c.get("peak_flops", 0):
+                    if c.peak_flops:
                         scalars["flop_utilisation"] = scalars["flops_per_sec"] / c.peak_flops
                 if budget is not None:
                     scalars["budget_seconds"] = budget.used()
@@ -228,15 +268,16 @@ def run_training(
                 timer.exclude(time.perf_counter() - t0)  # keep eval out of steps/s
             if ckpt is not None and ckpt.maybe_save(step, state) and budget is not None:
                 budget.record(step)
-            if budget is not None and budget.used() > max_seconds:
+            if max_seconds > 0 and budget is not None and budget.used() > max_seconds:
                 if log_fn:
                     log_fn(
                         f"{budget.clock_name} budget of {max_seconds:.0f}s reached at step {step}"
                     )
                 break
-            if stop.requested:
+            reason = stop_reason()
+            if reason is not None:
                 if log_fn:
-                    log_fn(f"SIGTERM: saving step {step} and stopping")
+                    log_fn(f"{reason}: saving step {step} and stopping")
                 break
         if ckpt is not None:
             ckpt.save(step, state)
@@ -248,6 +289,33 @@ def run_training(
             ckpt.close()
         if writer is not None:
             writer.close()
-        if isinstance(iterator, Prefetcher):
-            iterator.close()
+        close_iterator(iterator)
     return state
+
+
+def train_learner(
+    learner,
+    make_iterator: Callable[[int], Iterator[Batch]],
+    workdir: str | None,
+    num_steps: int | None = None,
+    make_valid_batches: Callable[[], Iterable[Batch]] | None = None,
+    log_fn: Callable[[str], None] | None = print,
+    **hooks,
+):
+    """``run_training`` of a learner (``learners.common.interface``): its ``config``,
+    ``init``, ``train_step``, ``device_batch`` (prepare), ``evaluate`` and
+    ``dummy_batch()``; ``hooks`` are the other keyword arguments of ``run_training``."""
+    return run_training(
+        learner.config,
+        learner.init,
+        learner.train_step,
+        make_iterator,
+        workdir,
+        num_steps,
+        make_valid_batches,
+        log_fn,
+        prepare=learner.device_batch,
+        evaluate=learner.evaluate,
+        dummy_batch=learner.dummy_batch(),
+        **hooks,
+    )

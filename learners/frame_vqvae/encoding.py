@@ -8,27 +8,23 @@ batches (one compilation each per coder).
 
 from __future__ import annotations
 
-import json
 import os
 
 import jax
 import ml_collections
 import numpy as np
 
+from learners.frame_vqvae.learner import restore_state
 from networks.frame_vqvae import check_codes, check_frames
 from networks.vector_quantizer import VQ_STATE
+from runstore.runs import find_run_dir
 
 
 def resolve_checkpoint(path: str) -> tuple[ml_collections.ConfigDict, str]:
-    """(config, Orbax manager directory) of a run workdir or its ``checkpoints`` dir;
-    raises FileNotFoundError naming ``path`` otherwise."""
-    path = os.path.abspath(path)
-    for root, ckpt in ((path, os.path.join(path, "checkpoints")), (os.path.dirname(path), path)):
-        cfg = os.path.join(root, "config.json")
-        if os.path.exists(cfg) and os.path.isdir(ckpt):
-            with open(cfg) as f:
-                return ml_collections.ConfigDict(json.load(f)), ckpt
-    raise FileNotFoundError(f"no frame VQVAE config.json + checkpoints/ at {path}")
+    """(config, Orbax manager directory) of a run workdir or its ``checkpoints`` dir
+    (``runstore.runs.find_run_dir``); RunError, a FileNotFoundError, naming ``path``
+    otherwise."""
+    return find_run_dir(path, "frame VQVAE checkpoint")
 
 
 def _padded_chunks(x: np.ndarray, size: int):
@@ -55,8 +51,6 @@ class FrameCoder:
         self._encode = None
 
     def load(self) -> FrameCoder:
-        from learners.frame_vqvae.learner import restore_state
-
         config, manager_dir = resolve_checkpoint(self.checkpoint)
         learner, state = restore_state(config, manager_dir, self.requested_step)
         mc = learner.model_config

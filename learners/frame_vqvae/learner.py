@@ -28,18 +28,18 @@ whole validation pass, ``num_samples``.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Iterator, Mapping
-from typing import Any
+from collections.abc import Iterable, Mapping
 
-import flax.struct
 import jax
 import jax.numpy as jnp
 import ml_collections
 import numpy as np
 import optax
 
-from learners.common.checkpointing import Checkpointer
-from learners.common.training import interval_usage, run_training, timing_note
+from learners.common.evaluation import weighted_means
+from learners.common.interface import LoopLearner, restore_learner
+from learners.common.state import VQTrainState as TrainState
+from learners.common.training import interval_usage, timing_note
 from networks.frame_vqvae import (
     FrameVQVAE,
     FrameVQVAEConfig,
@@ -49,23 +49,6 @@ from networks.frame_vqvae import (
     reconstruction_loss,
 )
 from networks.vector_quantizer import VQ_RNG, VQ_STATE, VQConfig
-
-
-@flax.struct.dataclass
-class TrainState:
-    """Everything a resumed run needs.
-
-    Attributes:
-      step: int32 [] number of optimiser steps taken.
-      params: network parameters.
-      vq_state: the ``"vq_state"`` collection (EMA codebook).
-      opt_state: optax state.
-    """
-
-    step: jax.Array
-    params: Any
-    vq_state: Any
-    opt_state: Any
 
 
 def model_config(config: ml_collections.ConfigDict) -> FrameVQVAEConfig:
@@ -99,7 +82,7 @@ def _usage(counts: np.ndarray) -> dict[str, float]:
     return {"perplexity": float(np.exp(ent)), "usage": float(np.mean(c > 0))}
 
 
-class FrameVQVAELearner:
+class FrameVQVAELearner(LoopLearner):
     """Model + optimiser + jitted steps; ``train`` is the resumable loop."""
 
     def __init__(self, config: ml_collections.ConfigDict):
@@ -111,7 +94,7 @@ class FrameVQVAELearner:
             raise ValueError(f"loss.reconstruction {self.loss_kind!r} not in ('mse', 'l1')")
         self.schedule = learning_rate_schedule(config)
         chain = []
-        if config.optim.get("grad_clip", 0.0):
+        if config.optim.grad_clip:
             chain.append(optax.clip_by_global_norm(config.optim.grad_clip))
         chain.append(optax.adam(self.schedule))
         self.optimizer = optax.chain(*chain)
@@ -130,6 +113,11 @@ class FrameVQVAELearner:
         return out
 
     # ---------------------------------------------------------------- state
+    def dummy_batch(self) -> dict[str, np.ndarray]:
+        """One zero frame uint8 [1, S, S, 3] (what ``init`` needs)."""
+        s = self.model_config.frame_size
+        return {"frames": np.zeros((1, s, s, 3), np.uint8)}
+
     def init(self, batch: Mapping[str, np.ndarray]) -> TrainState:
         """Fresh state; ``batch`` only fixes shapes."""
         frames = self.device_batch(batch)["frames"]
@@ -209,40 +197,16 @@ class FrameVQVAELearner:
     def evaluate(self, state: TrainState, batches: Iterable[Mapping[str, np.ndarray]]):
         """Weighted means of the eval metrics over all batches, plus ``perplexity``
         / ``usage`` of the pooled code counts and ``num_samples``."""
-        totals: dict[str, float] = {}
-        n = 0.0
-        counts = None
-        for batch in batches:
-            m, w, c = jax.device_get(self.eval_step(state, self.device_batch(batch, "valid")))
-            for k, v in m.items():
-                totals[k] = totals.get(k, 0.0) + float(v) * float(w)
-            n += float(w)
-            counts = c if counts is None else counts + c
-        out = {k: v / max(n, 1.0) for k, v in totals.items()}
+        out, counts = weighted_means(
+            self.eval_step, state, batches, lambda b: self.device_batch(b, "valid")
+        )
         if counts is not None:
             out.update(_usage(counts))
-        out["num_samples"] = n
         return out
 
     # ---------------------------------------------------------------- loop
-    def train(
-        self,
-        make_iterator: Callable[[int], Iterator[Mapping[str, np.ndarray]]],
-        workdir: str | None,
-        num_steps: int | None = None,
-        make_valid_batches: Callable[[], Iterable[Mapping[str, np.ndarray]]] | None = None,
-        log_fn: Callable[[str], None] | None = print,
-    ) -> TrainState:
-        """Resumable training loop up to ``num_steps`` (default ``config.num_steps``).
-
-        Args:
-          make_iterator: ``start_step -> iterator of batches`` from that step on.
-          workdir: checkpoints (``workdir/checkpoints``), ``config.json`` and logs;
-            None disables all three.
-          num_steps: total steps (a resumed run trains only the remaining ones).
-          make_valid_batches: returns one pass of validation batches (optional).
-          log_fn: where progress lines go (None: silent).
-        """
+    def loop_hooks(self, log_fn) -> dict:
+        """Log lines, interval sums and scalars of ``train`` (``LoopLearner``)."""
         c = self.config
         usage = interval_usage(c)
 
@@ -270,31 +234,17 @@ class FrameVQVAELearner:
                 f"usage {v.get('usage', nan):.3f} ({v['num_samples']:.0f} frames)"
             )
 
-        return run_training(
-            c,
-            self.init,
-            self.train_step,
-            make_iterator,
-            workdir,
-            num_steps,
-            make_valid_batches,
-            log_fn,
-            prepare=self.device_batch,
+        return dict(
             sum_keys=("counts", "restarts"),
             interval_scalars=interval_scalars,
             format_log=format_log,
-            evaluate=self.evaluate,
             format_eval=format_eval,
             samples_per_step=c.batch_size,
         )
 
 
 def restore_state(config: ml_collections.ConfigDict, checkpoint_dir: str, step: int | None = None):
-    """(learner, TrainState) restored from ``checkpoint_dir`` (an Orbax manager dir)."""
+    """(learner, TrainState) of ``checkpoint_dir`` (an Orbax manager dir) at ``step``
+    (None: the newest readable step)."""
     learner = FrameVQVAELearner(config)
-    s = learner.model_config.frame_size
-    target = learner.init({"frames": np.zeros((1, s, s, 3), np.uint8)})
-    ckpt = Checkpointer(checkpoint_dir, save_every=0)
-    state = ckpt.restore(target, step)
-    ckpt.close()
-    return learner, state
+    return learner, restore_learner(learner, checkpoint_dir, step)

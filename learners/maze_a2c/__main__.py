@@ -15,16 +15,20 @@ range, all into one table; one drain writes ``D``):
 
 With the Reverb sink the episode numbering also follows the index ledger
 ``W/episode_index`` (covers episodes still queued; see ``actors.maze_reverb_sink``).
+
+The actors are the ``module:function`` that ``config.collector`` names
+(``actors.maze_collection.collector_from_config``): the learner package imports
+no actor module.
 """
 
 from __future__ import annotations
 
+import importlib
 import os
 
 from absl import app, flags
 from ml_collections import config_flags
 
-from actors.maze_collection import collector_from_config
 from learners.maze_a2c.learner import train
 
 _CONFIG = config_flags.DEFINE_config_file("config", None, "maze A2C config file.")
@@ -37,9 +41,18 @@ def _log(msg: str) -> None:
     print(msg, flush=True)
 
 
+def collector_factory(target: str):
+    """The function ``"module:function"`` names (``config.collector``)."""
+    module, sep, name = target.partition(":")
+    if not sep:
+        raise ValueError(f"config.collector {target!r} is not 'module:function'")
+    return getattr(importlib.import_module(module), name)
+
+
 def main(argv):
     del argv
     config = _CONFIG.value
+    collector_from_config = collector_factory(config.collector)
     train(
         config,
         lambda apply_fn: collector_from_config(

@@ -12,23 +12,22 @@ Loss = policy gradient ``-mean(log pi(a_t) * stop_grad(G_t - V_t))``
 + ``value_coef * mean((G_t - V_t)^2)`` - ``entropy_coef * mean(entropy)``;
 optimiser RMSProp or Adam after global-norm clipping.
 
-``train`` restores the latest Orbax checkpoint of ``workdir/checkpoints``
-(step, params, optimiser state), asks the collector for one rollout per update
-with action key ``fold_in(PRNGKey(seed + 1), step)``, checkpoints every
-``checkpoint_every`` updates and at the end, and logs loss parts, entropy,
-mean episode return and env steps/s to ``workdir/metrics.jsonl`` (+ TensorBoard).
+``train`` runs the shared resumable loop (``learners.common.training``): it
+restores the newest readable Orbax checkpoint of ``workdir/checkpoints`` (step,
+params, optimiser state), asks the collector for one rollout per update with
+action key ``fold_in(PRNGKey(seed + 1), step)``, checkpoints every
+``checkpoint_every`` updates and at the end (and on SIGTERM or a stop request),
+and logs loss parts, entropy, mean episode return and env steps/s to
+``workdir/metrics.jsonl`` (+ TensorBoard).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import time
 from collections.abc import Callable
 from typing import Any, Protocol
 
-import flax.struct
 import jax
 import jax.numpy as jnp
 import ml_collections
@@ -36,20 +35,11 @@ import numpy as np
 import optax
 
 from envs.maze import NUM_ACTIONS
-from learners.common.checkpointing import Checkpointer, write_json
-from learners.common.summary import SummaryWriter
+from learners.common.state import TrainState
+from learners.common.training import run_training
 from networks.maze_agent import MazeAgentConfig, MazeAgentNet
 
 ApplyFn = Callable[[Any, jax.Array], tuple[jax.Array, jax.Array]]
-
-
-@flax.struct.dataclass
-class TrainState:
-    """step: int32 [] updates taken; params; opt_state (optax)."""
-
-    step: jax.Array
-    params: Any
-    opt_state: Any
 
 
 @dataclasses.dataclass(frozen=True)
@@ -183,71 +173,98 @@ def total_updates(config: ml_collections.ConfigDict) -> int:
     return math.ceil(config.total_env_steps / (config.num_envs * config.unroll_length))
 
 
+class _Rollouts:
+    """The batch iterator of the A2C loop: the action key ``fold_in(act_key, step)``
+    of each update from ``start`` on. It owns the collector (closed with the
+    iterator) and the returns of the episodes finished since the last log line."""
+
+    def __init__(self, collector: Collector, act_key: jax.Array, start: int):
+        self.collector = collector
+        self.returns: list[float] = []
+        self.next_step = start
+        self._key = act_key
+
+    def __iter__(self):
+        return self
+
+    def __next__(self) -> jax.Array:
+        key = jax.random.fold_in(self._key, self.next_step)
+        self.next_step += 1
+        return key
+
+    def close(self) -> None:
+        if hasattr(self.collector, "close"):
+            self.collector.close()
+
+
 def train(
     config: ml_collections.ConfigDict,
     make_collector: Callable[[ApplyFn], Collector],
     workdir: str,
     num_updates: int | None = None,
     log_fn: Callable[[str], None] | None = print,
+    should_stop: Callable[[], bool] | None = None,
 ) -> TrainState:
-    """Resumable A2C up to ``num_updates`` (default ``total_updates(config)``).
+    """Resumable A2C up to ``num_updates`` (default ``total_updates(config)``) in the
+    shared loop (``learners.common.training.run_training``: SIGTERM, ``should_stop``
+    and ``config.max_train_seconds`` save and stop).
 
     ``make_collector(apply_fn)`` builds the actors after the checkpoint is found
     (so they can continue episode numbering); it is closed at the end if it has
-    ``close``. Returns the final state.
+    ``close``. Each update plays one rollout with the current parameters (no
+    prefetching: the data is on-policy). Returns the final state.
     """
     num_updates = total_updates(config) if num_updates is None else int(num_updates)
     network = MazeAgentNet(network_config(config))
     apply_fn = make_apply_fn(network)
     optimizer = make_optimizer(config)
     update = make_update_fn(apply_fn, optimizer, A2CHyper.from_config(config))
-    ckpt = Checkpointer(
-        os.path.join(workdir, "checkpoints"), config.checkpoint_every, config.keep_checkpoints
-    )
-    writer = SummaryWriter(workdir, tensorboard=config.tensorboard)
-    write_json(os.path.join(workdir, "config.json"), config.to_dict())
     init_key = jax.random.PRNGKey(config.seed)
     act_key = jax.random.PRNGKey(config.seed + 1)
-    state = init_state(network, optimizer, config.env.image_size, init_key)
-    state, resumed = ckpt.restore_or(state)
-    step = int(state.step)
-    if log_fn and resumed:
-        log_fn(f"resumed from update {step}")
-    collector = make_collector(apply_fn)
-    env_steps_per_update = collector.num_envs * collector.unroll_length
-    returns: list[float] = []
-    t_log, updates_since_log = time.perf_counter(), 0
-    try:
-        while step < num_updates:
-            batch, finished = collector.rollout(
-                state.params, step, jax.random.fold_in(act_key, step)
-            )
-            state, metrics = update(state, batch)
-            step += 1
-            updates_since_log += 1
-            returns.extend(finished)
-            ckpt.maybe_save(step, state)
-            if step % config.log_every == 0 or step == num_updates:
-                scalars = {k: float(v) for k, v in jax.device_get(metrics).items()}
-                elapsed = max(time.perf_counter() - t_log, 1e-9)
-                scalars["env_steps_per_sec"] = updates_since_log * env_steps_per_update / elapsed
-                scalars["mean_episode_return"] = float(np.mean(returns)) if returns else math.nan
-                scalars["episodes"] = float(len(returns))
-                scalars["env_steps"] = float(step * env_steps_per_update)
-                writer.scalars(step, scalars, prefix="train/")
-                if log_fn:
-                    log_fn(
-                        f"update {step}/{num_updates} loss {scalars['loss']:.4f} "
-                        f"pg {scalars['pg_loss']:.4f} value {scalars['value_loss']:.4f} "
-                        f"entropy {scalars['entropy']:.3f} "
-                        f"return {scalars['mean_episode_return']:.2f} ({len(returns)} episodes) "
-                        f"env_steps/s {scalars['env_steps_per_sec']:.1f}"
-                    )
-                returns, t_log, updates_since_log = [], time.perf_counter(), 0
-        ckpt.save(step, state)
-    finally:
-        ckpt.close()
-        writer.close()
-        if hasattr(collector, "close"):
-            collector.close()
-    return state
+    env_steps_per_update = config.num_envs * config.unroll_length
+    live: dict[str, _Rollouts] = {}
+
+    def make_iterator(start: int) -> _Rollouts:
+        live["rollouts"] = _Rollouts(make_collector(apply_fn), act_key, start)
+        return live["rollouts"]
+
+    def train_step(state: TrainState, key: jax.Array):
+        rollouts = live["rollouts"]
+        batch, finished = rollouts.collector.rollout(state.params, int(state.step), key)
+        rollouts.returns.extend(finished)
+        return update(state, batch)
+
+    def interval_scalars(metrics, sums) -> dict[str, float]:
+        rollouts = live["rollouts"]
+        returns, rollouts.returns = rollouts.returns, []
+        return {
+            "mean_episode_return": float(np.mean(returns)) if returns else math.nan,
+            "episodes": float(len(returns)),
+            "env_steps": float(rollouts.next_step * env_steps_per_update),
+        }
+
+    def format_log(step: int, s, elapsed: float) -> str:
+        return (
+            f"update {step}/{num_updates} loss {s['loss']:.4f} "
+            f"pg {s['pg_loss']:.4f} value {s['value_loss']:.4f} "
+            f"entropy {s['entropy']:.3f} "
+            f"return {s['mean_episode_return']:.2f} ({s['episodes']:.0f} episodes) "
+            f"env_steps/s {s['env_steps_per_sec']:.1f}"
+        )
+
+    return run_training(
+        config,
+        lambda _: init_state(network, optimizer, config.env.image_size, init_key),
+        train_step,
+        make_iterator,
+        workdir,
+        num_updates,
+        log_fn=log_fn,
+        interval_scalars=interval_scalars,
+        format_log=format_log,
+        samples_per_step=env_steps_per_update,
+        samples_name="env_steps",
+        dummy_batch=None,
+        should_stop=should_stop,
+        prefetch=0,
+    )

@@ -28,7 +28,7 @@ of one open-loop sample after ``eval.prefix_frames`` observed frames.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import flax.struct
@@ -38,13 +38,13 @@ import ml_collections
 import numpy as np
 import optax
 
-from learners.common.checkpointing import Checkpointer
-from learners.common.runs import checkpoint_step, read_run_config
-from learners.common.training import run_training
+from learners.common.evaluation import weighted_means
+from learners.common.interface import LoopLearner, restore_learner
 from learners.maze_baselines import geco
 from learners.maze_baselines.sampling import KINDS, Sampler
 from networks import maze_sequence_models as msm
 from networks.frame_vqvae import psnr
+from runstore.runs import checkpoint_step, read_config
 
 
 @flax.struct.dataclass
@@ -139,7 +139,7 @@ def geco_loss(model, params, frames, actions, weights, key, lam, tolerance, norm
     }
 
 
-class MazeBaselineLearner:
+class MazeBaselineLearner(LoopLearner):
     """Model + Adam + jitted steps for ``config.model.kind`` in ("lstm", "geco_vae")."""
 
     def __init__(self, config: ml_collections.ConfigDict):
@@ -152,7 +152,7 @@ class MazeBaselineLearner:
         self.network = cls(self.model_config)
         self.geco_spec = geco_spec(config)
         chain = []
-        if config.optim.get("grad_clip", 0.0):
+        if config.optim.grad_clip:
             chain.append(optax.clip_by_global_norm(config.optim.grad_clip))
         chain.append(optax.adam(config.optim.learning_rate))
         self.optimizer = optax.chain(*chain)
@@ -172,6 +172,14 @@ class MazeBaselineLearner:
         }
 
     # ---------------------------------------------------------------- state
+    def dummy_batch(self) -> dict[str, np.ndarray]:
+        """One zero window of one step: frames uint8 [1, 2, S, S, 3], actions [1, 1]."""
+        s = self.model_config.frame_size
+        return {
+            "frames": np.zeros((1, 2, s, s, 3), np.uint8),
+            "actions": np.zeros((1, 1), np.int32),
+        }
+
     def init(self, batch: Mapping[str, Any]) -> TrainState:
         """Fresh state; ``batch`` only fixes shapes."""
         d = self.device_batch(batch)
@@ -229,34 +237,23 @@ class MazeBaselineLearner:
     def evaluate(self, state: TrainState, batches: Iterable[Mapping[str, Any]]) -> dict:
         """Mask-weighted means of the eval metrics (+ rollout_mse / rollout_psnr
         after ``eval.prefix_frames`` frames when the windows are longer)."""
-        totals: dict[str, float] = {}
-        n = 0.0
         prefix = int(self.config.eval.prefix_frames)
-        for batch in batches:
-            d = self.device_batch(batch, "valid")
+
+        def step(state, d):
             m, w = jax.device_get(self.eval_step(state, d))
             m = dict(m)
             if 1 <= prefix < d["frames"].shape[1]:
                 m["rollout_mse"], m["rollout_psnr"] = self.rollout_metrics(state, d, prefix)
-            for k, v in m.items():
-                totals[k] = totals.get(k, 0.0) + float(v) * float(w)
-            n += float(w)
-        out = {k: v / max(n, 1.0) for k, v in totals.items()}
-        out["num_windows"] = n
+            return m, w, None
+
+        out, _ = weighted_means(
+            step, state, batches, lambda b: self.device_batch(b, "valid"), "num_windows"
+        )
         return out
 
     # ---------------------------------------------------------------- loop
-    def train(
-        self,
-        make_iterator: Callable[[int], Iterator[Mapping[str, Any]]],
-        workdir: str | None,
-        num_steps: int | None = None,
-        make_valid_batches: Callable[[], Iterable[Mapping[str, Any]]] | None = None,
-        log_fn: Callable[[str], None] | None = print,
-    ) -> TrainState:
-        """Resumable loop to ``num_steps`` (default ``config.num_steps``); restores the
-        latest checkpoint of ``workdir/checkpoints`` and asks ``make_iterator(start)``
-        for batches from that step on. ``workdir`` None: no checkpoints or logs."""
+    def loop_hooks(self, log_fn) -> dict:
+        """Log lines of ``train`` (``LoopLearner``: the shared resumable loop)."""
 
         def format_log(step, s, elapsed):
             extra = ""
@@ -274,43 +271,24 @@ class MazeBaselineLearner:
                 f"psnr {v.get('rollout_psnr', nan):.2f} dB ({v['num_windows']:.0f} windows)"
             )
 
-        return run_training(
-            self.config,
-            self.init,
-            self.train_step,
-            make_iterator,
-            workdir,
-            num_steps,
-            make_valid_batches,
-            log_fn,
-            prepare=self.device_batch,
-            format_log=format_log,
-            evaluate=self.evaluate,
-            format_eval=format_eval,
-        )
+        return dict(format_log=format_log, format_eval=format_eval)
 
 
 def restore_state(config: ml_collections.ConfigDict, checkpoint_dir: str, step: int | None = None):
-    """(learner, TrainState) restored from ``checkpoint_dir`` (an Orbax manager dir)."""
+    """(learner, TrainState) of ``checkpoint_dir`` (an Orbax manager dir) at ``step``
+    (None: the newest readable step)."""
     learner = MazeBaselineLearner(config)
-    s = learner.model_config.frame_size
-    target = learner.init(
-        {"frames": np.zeros((1, 2, s, s, 3), np.uint8), "actions": np.zeros((1, 1), np.int32)}
-    )
-    ckpt = Checkpointer(checkpoint_dir, save_every=0)
-    state = ckpt.restore(target, step)
-    ckpt.close()
-    return learner, state
+    return learner, restore_learner(learner, checkpoint_dir, step)
 
 
 def load_maze_baseline(run_dir: str, step: int | None = None):
     """(learner, TrainState) of a ``python -m learners.maze_baselines`` workdir: its saved
-    ``config.json`` and the Orbax checkpoint ``step`` (default latest) of
+    ``config.json`` and the Orbax checkpoint ``step`` (default the newest readable) of
     ``run_dir/checkpoints``, as ``train`` writes them. ValueError naming ``run_dir``
     for a missing directory, config or checkpoint, or a run of another kind."""
     what = "maze_baselines run"
     run_dir = str(run_dir)
-    raw = read_run_config(run_dir, what)
+    raw = read_config(run_dir, what)
     model = raw.get("model") if isinstance(raw, dict) else None
     if (
         not isinstance(model, dict)
@@ -321,5 +299,5 @@ def load_maze_baseline(run_dir: str, step: int | None = None):
             f"{what} {run_dir!r}: config.json is not a maze_baselines config "
             f"(model.kind in {KINDS}, window_length, geco, optim)"
         )
-    ckpt, step = checkpoint_step(run_dir, step, what)
+    ckpt, _ = checkpoint_step(run_dir, step, what)  # names what is missing
     return restore_state(ml_collections.ConfigDict(raw), ckpt, step)

@@ -14,15 +14,14 @@ workdir resumes from its latest checkpoint.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 
-import ml_collections
 from absl import app, flags
 from ml_collections import config_flags
 
 from learners.maze_vq import data as data_lib
+from runstore.runs import find_run_dir
 
 _CONFIG = config_flags.DEFINE_config_file("config", None, "maze_vq config file.")
 _STAGE = flags.DEFINE_enum("stage", None, ["state", "prior", "codes"], "what to run")
@@ -58,9 +57,7 @@ def _write_codes() -> None:
 def _state_run(config, state_dir: str):
     from learners.maze_vq.state_learner import restore_state
 
-    with open(os.path.join(state_dir, "config.json")) as f:
-        state_config = ml_collections.ConfigDict(json.load(f))
-    return restore_state(state_config, os.path.join(state_dir, "checkpoints"))
+    return restore_state(*find_run_dir(state_dir, "maze_vq state run"))
 
 
 def main(argv):

@@ -21,17 +21,17 @@ Logged ``train/`` and ``valid/``: ``loss``, ``latent_ce``, ``latent_accuracy``,
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from typing import Any
 
-import flax.struct
 import jax
 import jax.numpy as jnp
 import ml_collections
 import numpy as np
 import optax
 
-from learners.common.checkpointing import Checkpointer
-from learners.maze_vq.loop import train_loop, weighted_means
+from learners.common.evaluation import weighted_means
+from learners.common.interface import LoopLearner, restore_learner
+from learners.common.state import TrainState
+from learners.maze_vq.loop import loop_hooks
 from learners.maze_vq.state_learner import check_range, make_optimizer
 from networks.maze_transformer import (
     MazeTransformer,
@@ -40,15 +40,6 @@ from networks.maze_transformer import (
     latent_logits,
     step_outputs,
 )
-
-
-@flax.struct.dataclass
-class TrainState:
-    """step int32 [], params, opt_state."""
-
-    step: jax.Array
-    params: Any
-    opt_state: Any
 
 
 def model_config(config: ml_collections.ConfigDict) -> MazeTransformerConfig:
@@ -78,7 +69,7 @@ def prior_losses(out, batch: Mapping[str, jax.Array], config: MazeTransformerCon
     }
 
 
-class MazePriorLearner:
+class MazePriorLearner(LoopLearner):
     """Model + optimiser + jitted steps; ``train`` is the resumable loop."""
 
     def __init__(self, config: ml_collections.ConfigDict):
@@ -124,6 +115,17 @@ class MazePriorLearner:
             "values": jnp.asarray(batch["values"], jnp.float32),
         }
 
+    def dummy_batch(self) -> dict[str, np.ndarray]:
+        """One zero window [1, L] of the config's shapes (what ``init`` needs)."""
+        L, m = self.full_config.data.seq_len, self.full_config.state.vq.num_codebooks
+        z = np.zeros((1, L), np.float32)
+        return {
+            "latents": np.zeros((1, L, m), np.int32),
+            "actions": z.astype(np.int32),
+            "rewards": z,
+            "values": z,
+        }
+
     def init(self, batch: Mapping[str, np.ndarray]) -> TrainState:
         """Fresh state; ``batch`` only fixes shapes."""
         b = self.device_batch(batch)
@@ -162,30 +164,16 @@ class MazePriorLearner:
         keys = ("loss", "latent_ce", "latent_accuracy", "value_mse", "reward_mse")
         return " ".join(f"{k} {s[k]:.4f}" for k in keys if k in s)
 
-    def train(self, make_iterator, workdir, num_steps=None, make_valid_batches=None, log_fn=print):
-        """The resumable loop (``learners.maze_vq.loop.train_loop``)."""
-        return train_loop(self, make_iterator, workdir, num_steps, make_valid_batches, log_fn)
-
-
-def dummy_batch(config: ml_collections.ConfigDict, batch: int = 1) -> dict[str, np.ndarray]:
-    """Zero batch of the config's shapes."""
-    L, m = config.data.seq_len, config.state.vq.num_codebooks
-    z = np.zeros((batch, L), np.float32)
-    return {
-        "latents": np.zeros((batch, L, m), np.int32),
-        "actions": z.astype(np.int32),
-        "rewards": z,
-        "values": z,
-    }
+    def loop_hooks(self, log_fn) -> dict:
+        """The maze learners' loop hooks (``learners.maze_vq.loop``)."""
+        return loop_hooks(self)
 
 
 def restore_state(config: ml_collections.ConfigDict, checkpoint_dir: str, step: int | None = None):
-    """(learner, TrainState) restored from ``checkpoint_dir`` (an Orbax manager dir)."""
+    """(learner, TrainState) of ``checkpoint_dir`` (an Orbax manager dir) at ``step``
+    (None: the newest readable step)."""
     learner = MazePriorLearner(config)
-    ckpt = Checkpointer(checkpoint_dir, save_every=0)
-    state = ckpt.restore(learner.init(dummy_batch(config)), step)
-    ckpt.close()
-    return learner, state
+    return learner, restore_learner(learner, checkpoint_dir, step)
 
 
 def latent_windows(state_learner, state, windows: Mapping[str, np.ndarray], batch_size: int = 64):

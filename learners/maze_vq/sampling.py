@@ -39,8 +39,8 @@ import jax.numpy as jnp
 import ml_collections
 import numpy as np
 
-from learners.common.runs import checkpoint_step, read_run_config
 from networks.maze_transformer import MazeTransformer, init_cache, interleave
+from runstore.runs import checkpoint_step, read_config
 
 
 def _check_int(x, ndim: int, name: str) -> tuple[int, ...]:
@@ -359,8 +359,9 @@ class MazeVQModel(NamedTuple):
 
 def load_maze_vq(run_dir: str, step: int | None = None, state_step: int | None = None):
     """Restores a ``python -m learners.maze_vq`` workdir: ``run_dir/prior`` (at ``step``,
-    default latest) and its state VQVAE (``prior.state_checkpoint`` of the prior's
-    saved config, default ``run_dir/state``; at ``state_step``, default latest),
+    default the newest readable) and its state VQVAE (``prior.state_checkpoint`` of
+    the prior's saved config, default ``run_dir/state``; at ``state_step``, default
+    the newest readable),
     each from its own ``config.json`` and Orbax checkpoints, as the learners save
     them. Returns a ``MazeVQModel``; ValueError naming the path for a missing
     directory, config or checkpoint, a run of another kind or mismatched stages."""
@@ -376,14 +377,14 @@ def load_maze_vq(run_dir: str, step: int | None = None, state_step: int | None =
             f"maze_vq run {run_dir!r} is a single learner run, not a maze_vq workdir "
             "with state/ and prior/ runs"
         )
-    prior_cfg = read_run_config(prior_dir, "maze_vq prior run")
+    prior_cfg = read_config(prior_dir, "maze_vq prior run")
     if not {"data", "state", "prior"} <= set(prior_cfg) or "model" not in prior_cfg["prior"]:
         raise ValueError(
             f"maze_vq prior run {prior_dir!r}: config.json is not a maze_vq config "
             f"(keys {sorted(prior_cfg)})"
         )
     state_dir = prior_cfg["prior"].get("state_checkpoint") or os.path.join(run_dir, "state")
-    state_cfg = read_run_config(state_dir, "maze_vq state run")
+    state_cfg = read_config(state_dir, "maze_vq state run")
     if not {"data", "state"} <= set(state_cfg) or "model" not in state_cfg["state"]:
         raise ValueError(
             f"maze_vq state run {state_dir!r}: config.json is not a maze_vq config "
@@ -400,13 +401,13 @@ def load_maze_vq(run_dir: str, step: int | None = None, state_step: int | None =
                 f"maze_vq run {run_dir!r}: {key} is {get(prior_cfg)} in {prior_dir!r} "
                 f"but {get(state_cfg)} in {state_dir!r}"
             )
-    prior_ckpt, prior_step = checkpoint_step(prior_dir, step, "maze_vq prior run")
-    state_ckpt, state_at = checkpoint_step(state_dir, state_step, "maze_vq state run")
+    prior_ckpt, _ = checkpoint_step(prior_dir, step, "maze_vq prior run")  # names what
+    state_ckpt, _ = checkpoint_step(state_dir, state_step, "maze_vq state run")  # is missing
     state_learner, state_state = restore_state_vqvae(
-        ml_collections.ConfigDict(state_cfg), state_ckpt, state_at
+        ml_collections.ConfigDict(state_cfg), state_ckpt, state_step
     )
     prior_learner, prior_state = restore_prior(
-        ml_collections.ConfigDict(prior_cfg), prior_ckpt, prior_step
+        ml_collections.ConfigDict(prior_cfg), prior_ckpt, step
     )
     return MazeVQModel(
         state_learner,

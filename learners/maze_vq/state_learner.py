@@ -19,17 +19,17 @@ codebook summaries over the M codebooks (``learners.maze_vq.loop``). ``valid/``:
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from typing import Any
 
-import flax.struct
 import jax
 import jax.numpy as jnp
 import ml_collections
 import numpy as np
 import optax
 
-from learners.common.checkpointing import Checkpointer
-from learners.maze_vq.loop import codebook_summary, train_loop, weighted_means
+from learners.common.evaluation import weighted_means
+from learners.common.interface import LoopLearner, restore_learner
+from learners.common.state import VQTrainState as TrainState
+from learners.maze_vq.loop import codebook_summary, loop_hooks
 from networks.maze_state_vqvae import (
     MazeStateVQVAE,
     MazeStateVQVAEConfig,
@@ -39,16 +39,6 @@ from networks.maze_state_vqvae import (
     code_cross_entropy,
 )
 from networks.vector_quantizer import VQ_RNG, VQ_STATE, VQConfig, perplexity
-
-
-@flax.struct.dataclass
-class TrainState:
-    """step int32 [], params, vq_state (EMA codebooks), opt_state."""
-
-    step: jax.Array
-    params: Any
-    vq_state: Any
-    opt_state: Any
 
 
 def model_config(config: ml_collections.ConfigDict) -> MazeStateVQVAEConfig:
@@ -67,7 +57,7 @@ def make_optimizer(block: ml_collections.ConfigDict):
     """(Adam with exponential decay and optional clipping, its schedule)."""
     o = block.optim
     schedule = optax.exponential_decay(o.learning_rate, o.decay_steps, o.decay_rate, o.staircase)
-    chain = [optax.clip_by_global_norm(o.grad_clip)] if o.get("grad_clip", 0.0) else []
+    chain = [optax.clip_by_global_norm(o.grad_clip)] if o.grad_clip else []
     return optax.chain(*chain, optax.adam(schedule)), schedule
 
 
@@ -77,7 +67,7 @@ def check_range(x: np.ndarray, high: int, name: str) -> None:
         raise ValueError(f"{name}: values must be in [0, {high}), got [{x.min()}, {x.max()}]")
 
 
-class MazeStateLearner:
+class MazeStateLearner(LoopLearner):
     """Model + optimiser + jitted steps; ``train`` is the resumable loop."""
 
     def __init__(self, config: ml_collections.ConfigDict):
@@ -104,6 +94,14 @@ class MazeStateLearner:
         check_range(codes, mc.num_frame_codes, f"{name}['codes']")
         check_range(actions, mc.num_actions + 1, f"{name}['actions']")
         return {"codes": jnp.asarray(codes, jnp.int32), "actions": jnp.asarray(actions, jnp.int32)}
+
+    def dummy_batch(self) -> dict[str, np.ndarray]:
+        """Zero ``codes`` [1, L, h, w] / ``actions`` [1, L] (what ``init`` needs)."""
+        d = self.full_config.data
+        return {
+            "codes": np.zeros((1, d.seq_len, d.grid_size, d.grid_size), np.int32),
+            "actions": np.zeros((1, d.seq_len), np.int32),
+        }
 
     def init(self, batch: Mapping[str, np.ndarray]) -> TrainState:
         """Fresh state; ``batch`` only fixes shapes."""
@@ -183,24 +181,13 @@ class MazeStateLearner:
         keys = ("loss", "code_ce", "code_accuracy", "perplexity_mean", "usage_mean", "restarts")
         return " ".join(f"{k} {s[k]:.4f}" for k in keys if k in s)
 
-    def train(self, make_iterator, workdir, num_steps=None, make_valid_batches=None, log_fn=print):
-        """The resumable loop (``learners.maze_vq.loop.train_loop``)."""
-        return train_loop(self, make_iterator, workdir, num_steps, make_valid_batches, log_fn)
-
-
-def dummy_batch(config: ml_collections.ConfigDict, batch: int = 1) -> dict[str, np.ndarray]:
-    """Zero ``codes`` / ``actions`` batch of the config's shapes."""
-    d = config.data
-    return {
-        "codes": np.zeros((batch, d.seq_len, d.grid_size, d.grid_size), np.int32),
-        "actions": np.zeros((batch, d.seq_len), np.int32),
-    }
+    def loop_hooks(self, log_fn) -> dict:
+        """The maze learners' loop hooks (``learners.maze_vq.loop``)."""
+        return loop_hooks(self)
 
 
 def restore_state(config: ml_collections.ConfigDict, checkpoint_dir: str, step: int | None = None):
-    """(learner, TrainState) restored from ``checkpoint_dir`` (an Orbax manager dir)."""
+    """(learner, TrainState) of ``checkpoint_dir`` (an Orbax manager dir) at ``step``
+    (None: the newest readable step)."""
     learner = MazeStateLearner(config)
-    ckpt = Checkpointer(checkpoint_dir, save_every=0)
-    state = ckpt.restore(learner.init(dummy_batch(config)), step)
-    ckpt.close()
-    return learner, state
+    return learner, restore_learner(learner, checkpoint_dir, step)

@@ -9,27 +9,18 @@ observation, in fixed-size padded batches (one compilation per labeller).
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Sequence
 
 import jax
-import ml_collections
 import numpy as np
 
+from learners.state_vqvae.learner import (  # noqa: F401 (SNAPSHOT_DEFAULTS: re-exported)
+    SNAPSHOT_DEFAULTS,
+    resolve_checkpoint,
+    restore_state,
+)
 from networks.vector_quantizer import VQ_STATE
-
-
-def resolve_checkpoint(path: str) -> tuple[ml_collections.ConfigDict, str]:
-    """(config, Orbax manager directory) of a run workdir, a pretrained dir or its
-    ``checkpoints`` dir; raises FileNotFoundError naming ``path`` otherwise."""
-    path = os.path.abspath(path)
-    for root, ckpt in ((path, os.path.join(path, "checkpoints")), (os.path.dirname(path), path)):
-        cfg = os.path.join(root, "config.json")
-        if os.path.exists(cfg) and os.path.isdir(ckpt):
-            with open(cfg) as f:
-                return ml_collections.ConfigDict(json.load(f)), ckpt
-    raise FileNotFoundError(f"no state VQVAE config.json + checkpoints/ at {path}")
 
 
 class CodeLabeller:
@@ -46,8 +37,6 @@ class CodeLabeller:
         self._encode = None
 
     def load(self) -> CodeLabeller:
-        from learners.state_vqvae.learner import restore_state
-
         config, manager_dir = resolve_checkpoint(self.checkpoint)
         learner, state = restore_state(config, manager_dir)
         self.step = int(state.step)

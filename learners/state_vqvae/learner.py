@@ -23,19 +23,19 @@ quantiser's commitment loss, and ``action_accuracy`` / ``agent_perplexity_i`` /
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Iterator, Mapping
-from typing import Any
+from collections.abc import Iterable, Mapping
 
-import flax.struct
 import jax
 import jax.numpy as jnp
 import ml_collections
 import numpy as np
 import optax
 
-from learners.common.checkpointing import Checkpointer
-from learners.common.training import interval_usage, run_training, timing_note
-from learners.common.warm_start import merge_matching
+from learners.common.evaluation import weighted_means
+from learners.common.interface import LoopLearner, restore_learner
+from learners.common.state import VQTrainState as TrainState
+from learners.common.training import interval_usage, timing_note
+from learners.common.warm_start import fresh_start_hook, merge_matching
 from networks.state_vqvae import (
     StateVQVAE,
     StateVQVAEConfig,
@@ -45,23 +45,11 @@ from networks.state_vqvae import (
     reconstruction_metrics,
 )
 from networks.vector_quantizer import VQ_RNG, VQ_STATE, VQConfig
+from runstore.runs import find_run_dir
 
-
-@flax.struct.dataclass
-class TrainState:
-    """Everything a resumed run needs.
-
-    Attributes:
-      step: int32 [] number of optimiser steps taken.
-      params: network parameters.
-      vq_state: the ``"vq_state"`` collection (EMA codebooks).
-      opt_state: optax state.
-    """
-
-    step: jax.Array
-    params: Any
-    vq_state: Any
-    opt_state: Any
+# Fields that ``config.json`` snapshots written before the field existed lack, with
+# the value those runs trained with (``configs/state_vqvae.py`` sets them for new runs).
+SNAPSHOT_DEFAULTS = {"optim.drops": "", "variant": ""}
 
 
 def model_config(config: ml_collections.ConfigDict) -> StateVQVAEConfig:
@@ -78,10 +66,10 @@ def model_config(config: ml_collections.ConfigDict) -> StateVQVAEConfig:
         action_encoding=config.model.action_encoding,
         latent_channels=config.model.latent_channels,
         field_head_hidden=config.model.field_head_hidden,
-        afterstate=config.model.get("afterstate", False),
+        afterstate=config.model.afterstate,
         vq=VQConfig(**config.vq.to_dict()),
         agent_vq=None if agent_vq is None else VQConfig(**agent_vq.to_dict()),
-        agent_num_blocks=config.model.get("agent_num_blocks"),
+        agent_num_blocks=None if agent_vq is None else config.model.agent_num_blocks,
     )
 
 
@@ -109,7 +97,7 @@ def learning_rate_schedule(config: ml_collections.ConfigDict) -> optax.Schedule:
         decay_rate=o.decay_rate,
         staircase=o.staircase,
     )
-    drops = parse_drops(o.get("drops", ""))
+    drops = parse_drops(o.drops)
     if not drops:
         return decay
     steps = jnp.asarray([s for s, _ in drops])
@@ -144,7 +132,7 @@ def _to_device_batch(batch: Mapping[str, np.ndarray]) -> dict[str, jax.Array]:
     return out
 
 
-class StateVQVAELearner:
+class StateVQVAELearner(LoopLearner):
     """Model + optimiser + jitted steps; ``train`` is the resumable loop."""
 
     def __init__(self, config: ml_collections.ConfigDict):
@@ -154,7 +142,7 @@ class StateVQVAELearner:
         self.network = StateVQVAE(self.model_config)
         self.schedule = learning_rate_schedule(config)
         chain = []
-        if config.optim.get("grad_clip", 0.0):
+        if config.optim.grad_clip:
             chain.append(optax.clip_by_global_norm(config.optim.grad_clip))
         chain.append(optax.adam(self.schedule))
         self.optimizer = optax.chain(*chain)
@@ -162,7 +150,17 @@ class StateVQVAELearner:
         self.train_step = jax.jit(self._train_step)
         self.eval_step = jax.jit(self._eval_step)
 
+    device_batch = staticmethod(_to_device_batch)  # host batch -> int32 / float32 arrays
+
     # ---------------------------------------------------------------- state
+    def dummy_batch(self) -> dict[str, np.ndarray]:
+        """One zero transition (what ``init`` needs)."""
+        return {
+            "obs": np.zeros((1, 72), np.int32),
+            "action": np.zeros((1,), np.int32),
+            "next_obs": np.zeros((1, 72), np.int32),
+        }
+
     def init(self, batch: Mapping[str, np.ndarray]) -> TrainState:
         """Fresh state; ``batch`` only fixes shapes."""
         b = _to_device_batch(batch)
@@ -183,10 +181,7 @@ class StateVQVAELearner:
         VQVAE, e.g. the non-factorised one) whose path and shape match; the rest
         keeps its fresh initialisation. Returns the new state (fresh optimiser
         state, step 0) and the '/'-joined paths of the copied top-level modules."""
-        from learners.state_vqvae.encoding import resolve_checkpoint
-
-        config, manager_dir = resolve_checkpoint(checkpoint)
-        _, source = restore_state(config, manager_dir)
+        _, source = restore_state(*resolve_checkpoint(checkpoint))
         copied: set[str] = set()
         params = merge_matching(state.params, source.params, copied)
         vq_state = merge_matching(state.vq_state, source.vq_state, copied)
@@ -217,7 +212,7 @@ class StateVQVAELearner:
             act = jnp.zeros(())
             if self.factorised:
                 act = action_loss(out.action_logits, batch["action"], weights)
-                w_act = self.config.get("action_loss_weight", 1.0)
+                w_act = self.config.action_loss_weight
                 loss = loss + w_act * act + out.agent_vq.commitment_loss
             return loss, (out, updated, recon, act)
 
@@ -293,41 +288,16 @@ class StateVQVAELearner:
         Env codebooks: ``perplexity_i`` / ``usage_i``; agent codebooks (factorised):
         ``agent_perplexity_i`` / ``agent_usage_i``.
         """
-        totals: dict[str, float] = {}
-        n = 0.0
-        counts = None
-        for batch in batches:
-            m, w, c = jax.device_get(self.eval_step(state, _to_device_batch(batch)))
-            for k, v in m.items():
-                totals[k] = totals.get(k, 0.0) + float(v) * float(w)
-            n += float(w)
-            counts = c if counts is None else {k: counts[k] + c[k] for k in counts}
-        out = {k: v / max(n, 1.0) for k, v in totals.items()}
+        out, counts = weighted_means(self.eval_step, state, batches, _to_device_batch)
         if counts is not None:
             out.update(_usage_from_counts(counts["env"]))
             if "agent" in counts:
                 out.update(_usage_from_counts(counts["agent"], "agent_"))
-        out["num_samples"] = n
         return out
 
     # ---------------------------------------------------------------- loop
-    def train(
-        self,
-        make_iterator: Callable[[int], Iterator[Mapping[str, np.ndarray]]],
-        workdir: str | None,
-        num_steps: int | None = None,
-        make_valid_batches: Callable[[], Iterable[Mapping[str, np.ndarray]]] | None = None,
-        log_fn: Callable[[str], None] | None = print,
-    ) -> TrainState:
-        """Resumable training loop up to ``num_steps`` (default ``config.num_steps``).
-
-        Args:
-          make_iterator: ``start_step -> iterator of batches`` from that step on.
-          workdir: checkpoints (``workdir/checkpoints``) and logs; None disables both.
-          num_steps: total steps (a resumed run trains only the remaining ones).
-          make_valid_batches: returns one pass of validation batches (optional).
-          log_fn: where progress lines go.
-        """
+    def loop_hooks(self, log_fn) -> dict:
+        """Log lines, interval sums and scalars of ``train`` (``LoopLearner``)."""
         c = self.config
         usage, agent_usage = interval_usage(c), interval_usage(c)
         m_env, m_agent = c.vq.num_codebooks, self.model_config.num_agent_codebooks
@@ -384,42 +354,26 @@ class StateVQVAELearner:
                 )
             return line
 
-        def warm_start(state):
-            state, copied = self.warm_start(state, c.init_from)
-            if log_fn:
-                log_fn(f"warm start from {c.init_from}: copied {', '.join(copied)}")
-            return state
-
-        return run_training(
-            c,
-            self.init,
-            self.train_step,
-            make_iterator,
-            workdir,
-            num_steps,
-            make_valid_batches,
-            log_fn,
-            prepare=_to_device_batch,
+        return dict(
             sum_keys=("counts", "restarts", "agent_counts", "agent_restarts"),
             interval_scalars=interval_scalars,
             format_log=format_log,
-            evaluate=self.evaluate,
             format_eval=format_eval,
-            on_fresh_start=warm_start if c.get("init_from") else None,
+            on_fresh_start=fresh_start_hook(self.warm_start, c.init_from, log_fn),
             samples_per_step=c.batch_size,
         )
 
 
+def resolve_checkpoint(path: str) -> tuple[ml_collections.ConfigDict, str]:
+    """(config, Orbax manager directory) of a run workdir, a pretrained dir or its
+    ``checkpoints`` dir (``runstore.runs.find_run``); RunError, a FileNotFoundError,
+    naming ``path`` otherwise. Fields of ``SNAPSHOT_DEFAULTS`` missing from an
+    older snapshot are filled in."""
+    return find_run_dir(path, "state VQVAE checkpoint", SNAPSHOT_DEFAULTS)
+
+
 def restore_state(config: ml_collections.ConfigDict, checkpoint_dir: str, step: int | None = None):
-    """(learner, TrainState) restored from ``checkpoint_dir`` (an Orbax manager dir)."""
+    """(learner, TrainState) of ``checkpoint_dir`` (an Orbax manager dir) at ``step``
+    (None: the newest readable step)."""
     learner = StateVQVAELearner(config)
-    dummy = {
-        "obs": np.zeros((1, 72), np.int32),
-        "action": np.zeros((1,), np.int32),
-        "next_obs": np.zeros((1, 72), np.int32),
-    }
-    target = learner.init(dummy)
-    ckpt = Checkpointer(checkpoint_dir, save_every=0)
-    state = ckpt.restore(target, step)
-    ckpt.close()
-    return learner, state
+    return learner, restore_learner(learner, checkpoint_dir, step)

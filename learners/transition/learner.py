@@ -2,50 +2,39 @@
 
 Fed by ANY iterator of window batches (``learners.transition.paths`` documents
 the keys; the Reverb-fed iterator of ``pipeline.replay`` in production,
-in-memory in tests). ``train`` is resumable: it restores the latest Orbax
-checkpoint under ``workdir`` (params, optimiser state, step), asks
-``make_iterator(start_step)`` for data from there, checkpoints every
-``checkpoint_every`` steps, logs TensorBoard scalars (losses, accuracies,
-steps/s, data-wait fraction) and validates every ``eval_every`` steps.
+in-memory in tests). ``train`` is the shared resumable loop
+(``learners.common.training.run_training``): it restores the newest readable
+Orbax checkpoint under ``workdir`` (params, optimiser state, step), asks
+``make_iterator(start_step)`` for data from there (once; the iterator is closed
+at the end), checkpoints every ``checkpoint_every`` steps, logs TensorBoard
+scalars (losses, accuracies, steps/s, data-wait fraction, samples/s, budget
+seconds, also in ``budget.json`` per saved step) and validates every
+``eval_every`` steps and at the last one. SIGTERM, the caller's
+``should_stop`` or the ``max_train_seconds`` budget save and stop.
 """
 
 from __future__ import annotations
 
 import logging
-import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
-from typing import Any
 
-import flax.struct
 import jax
 import jax.numpy as jnp
 import ml_collections
 import numpy as np
 import optax
 
-from learners.common.budget import StopOnSigterm, TrainingBudget
-from learners.common.checkpointing import Checkpointer, write_json
-from learners.common.loop import Prefetcher, StepTimer
-from learners.common.runs import checkpoint_step
-from learners.common.summary import SummaryWriter
-from learners.common.warm_start import merge_matching
+from learners.common.evaluation import weighted_means
+from learners.common.state import TrainState
+from learners.common.training import train_learner
+from learners.common.warm_start import fresh_start_hook, merge_matching
 from learners.transition import losses, paths
-from networks.transition_model import TransitionModel, TransitionModelSpec
+from networks.planning_model import model_spec
+from networks.transition_model import TransitionModel
+from runstore.restore import restore_fields
+from runstore.runs import checkpoint_step
 
 log = logging.getLogger(__name__)
-
-
-@flax.struct.dataclass
-class TrainState:
-    """step int32 [], params, opt_state: all a resumed run needs."""
-
-    step: jax.Array
-    params: Any
-    opt_state: Any
-
-
-def model_spec(config: ml_collections.ConfigDict) -> TransitionModelSpec:
-    return TransitionModelSpec(**config.model.to_dict())
 
 
 class TransitionLearner:
@@ -70,8 +59,23 @@ class TransitionLearner:
         self.eval_step = jax.jit(self._eval_step)
 
     def to_path_batch(self, window: Mapping[str, np.ndarray]) -> dict[str, jax.Array]:
+        """Window batch -> path batch on device (``learners.transition.paths``)."""
         batch = paths.path_batch(window, self.path, self.spec.num_codebooks)
         return {k: jnp.asarray(v) for k, v in batch.items()}
+
+    device_batch = to_path_batch
+
+    def dummy_batch(self) -> dict[str, np.ndarray]:
+        """A zero window batch [1, M, ...] of the config's shapes (``init`` / restore)."""
+        m = self.config.unroll_steps
+        return {
+            "observation": np.zeros((1, m, 72), np.int32),
+            "action": np.zeros((1, m), np.int32),
+            "policy_mask": np.ones((1, m), np.float32),
+            "reward": np.zeros((1, m), np.float32),
+            "value_target": np.zeros((1, m), np.float32),
+            "codes": np.zeros((1, m, max(self.spec.num_codebooks, 1)), np.int32),
+        }
 
     def init(self, window: Mapping[str, np.ndarray]) -> TrainState:
         """Fresh parameters; ``window`` only fixes shapes."""
@@ -93,12 +97,8 @@ class TransitionLearner:
 
         Raises ValueError naming ``run_dir`` when it has no checkpoint or nothing
         matches."""
-        manager_dir, step = checkpoint_step(run_dir, None, "init_from")
-        raw = Checkpointer(manager_dir, 0, async_save=False)
-        try:
-            source = raw.restore_raw(step)
-        finally:
-            raw.close()
+        manager_dir, _ = checkpoint_step(run_dir, None, "init_from")
+        source, _ = restore_fields(manager_dir, ("params",), log_fn=log.warning)
         copied: set[str] = set()
         params = merge_matching(state.params, source["params"], copied)
         if not copied:
@@ -127,17 +127,21 @@ class TransitionLearner:
     def _eval_step(self, params, batch) -> dict:
         return self._loss(params, batch)[1]
 
-    def evaluate(self, params, windows: Iterable[Mapping[str, np.ndarray]]) -> dict:
-        """Mean metrics over validation window batches."""
-        totals: dict[str, float] = {}
-        n = 0
-        for window in windows:
-            for k, v in self.eval_step(params, self.to_path_batch(window)).items():
-                totals[k] = totals.get(k, 0.0) + float(v)
-            n += 1
-        if n == 0:
-            raise ValueError("validation iterator yielded no batches")
-        return {k: v / n for k, v in totals.items()}
+    def evaluate(self, state: TrainState, windows: Iterable[Mapping[str, np.ndarray]]) -> dict:
+        """Mean metrics over validation window batches (each batch weighs 1)."""
+
+        def step(params, batch):
+            return self.eval_step(params, batch), 1.0, None
+
+        means, _ = weighted_means(
+            step,
+            state.params,
+            windows,
+            self.to_path_batch,
+            None,
+            "validation iterator yielded no batches",
+        )
+        return means
 
     def train(
         self,
@@ -145,70 +149,30 @@ class TransitionLearner:
         workdir: str,
         num_steps: int | None = None,
         make_valid: Callable[[], Iterable[Mapping[str, np.ndarray]]] | None = None,
-        tensorboard: bool = True,
+        tensorboard: bool | None = None,
+        should_stop: Callable[[], bool] | None = None,
+        log_fn: Callable[[str], None] | None = log.info,
     ) -> TrainState:
-        """Trains to ``num_steps`` (default config.num_steps), resuming from ``workdir``."""
+        """Trains to ``num_steps`` (default config.num_steps), resuming from ``workdir``.
+
+        ``tensorboard`` None: ``config.tensorboard``; ``should_stop``: polled after
+        every step (a program node's stop signal); ``log_fn``: where the resume,
+        warm-start, budget and stop lines go (no per-step lines).
+        """
         cfg = self.config
-        num_steps = cfg.num_steps if num_steps is None else num_steps
-        stop = StopOnSigterm()  # before any data thread starts
-        checkpointer = Checkpointer(f"{workdir}/checkpoints", cfg.checkpoint_every)
-        writer = SummaryWriter(workdir, tensorboard=tensorboard)
-        write_json(f"{workdir}/config.json", cfg.to_dict())
-        first = make_iterator(0)
-        window = next(first)
-        state, resumed = checkpointer.restore_or(self.init(window))
-        start = int(state.step)
-        if not resumed and cfg.get("init_from"):
-            state, copied = self.warm_start(state, cfg.init_from)
-            log.info("warm start from %s: copied %s", cfg.init_from, ", ".join(copied))
-        if resumed:
-            log.info("resumed from step %d in %s", start, workdir)
-            first = make_iterator(start)
-        else:
-            first = _chain([window], first)
-        data = Prefetcher(first, cfg.data.get("prefetch", 4))
-        timer = StepTimer()
-        budget = TrainingBudget(workdir, cfg.get("budget_clock", "wall"), start)
-        try:
-            while int(state.step) < num_steps:
-                window = timer.timed_next(data)
-                state, metrics = self.train_step(state, self.to_path_batch(window))
-                timer.step_done()
-                step = int(state.step)
-                if step % cfg.log_every == 0:
-                    scalars = {k: float(v) for k, v in metrics.items()}
-                    scalars.update(timer.summary())
-                    scalars["samples_per_sec"] = scalars["steps_per_sec"] * cfg.batch_size
-                    scalars["budget_seconds"] = budget.used()
-                    writer.scalars(step, scalars, prefix="train/")
-                    timer.reset()
-                if make_valid is not None and step % cfg.eval_every == 0:
-                    t = time.perf_counter()
-                    writer.scalars(step, self.evaluate(state.params, make_valid()), "valid/")
-                    timer.exclude(time.perf_counter() - t)
-                if checkpointer.maybe_save(step, state):
-                    budget.record(step)
-                if cfg.max_train_seconds and budget.used() > cfg.max_train_seconds:
-                    log.info(
-                        "%s budget of %.0fs reached at step %d",
-                        budget.clock_name,
-                        cfg.max_train_seconds,
-                        step,
-                    )
-                    break
-                if stop.requested:
-                    log.info("SIGTERM: saving step %d and stopping", step)
-                    break
-            checkpointer.save(int(state.step), state)
-            budget.record(int(state.step))
-        finally:
-            stop.restore()
-            data.close()
-            checkpointer.close()
-            writer.close()
-        return state
-
-
-def _chain(head: list, tail: Iterator) -> Iterator:
-    yield from head
-    yield from tail
+        return train_learner(
+            self,
+            make_iterator,
+            workdir,
+            num_steps,
+            make_valid,
+            log_fn,
+            format_log=None,
+            format_eval=None,
+            on_fresh_start=fresh_start_hook(self.warm_start, cfg.init_from, log_fn),
+            samples_per_step=cfg.batch_size,
+            should_stop=should_stop,
+            record_budget=True,
+            prefetch=cfg.data.prefetch,
+            tensorboard=tensorboard,
+        )

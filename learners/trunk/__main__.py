@@ -21,9 +21,9 @@ import os
 from absl import app, flags
 from ml_collections import config_flags
 
-from learners.common.training import run_training, timing_note
+from learners.common.training import timing_note, train_learner
 from learners.trunk import positions
-from learners.trunk.learner import TrunkLearner, device_batch
+from learners.trunk.learner import TrunkLearner
 
 _CONFIG = config_flags.DEFINE_config_file("config", None, "trunk config file.")
 _WORKDIR = flags.DEFINE_string("workdir", None, "checkpoints and logs")
@@ -67,29 +67,25 @@ def train(config, workdir: str, log_fn=print):
 
     sets = {}
     for name, field in (("main", "valid_pgn"), ("fics", "valid_fics_pgn")):
-        spec = d.get(field, "")
+        spec = d[field]
         if spec:
             rows = positions.fixed_positions(
                 _paths(spec, field), d.valid_positions, d.valid_game_stride, seed=config.seed
             )
             sets[name] = positions.batches_of(rows, 1024)
     flops = None
-    if config.get("log_flops", True):
+    if config.log_flops:
         # One batch of the first games: shapes and dtypes for XLA's FLOP count.
         probe = next(positions.PositionStream(train_paths, config.batch_size, config.batch_size))
         flops = learner.flops_per_step(probe)
     os.makedirs(workdir, exist_ok=True)
     with open(os.path.join(workdir, "flops.json"), "w") as f:
         json.dump({"flops_per_step": flops, "batch_size": config.batch_size}, f)
-    return run_training(
-        config,
-        learner.init,
-        learner.train_step,
+    return train_learner(
+        learner,
         make_iterator,
         workdir,
         make_valid_batches=(lambda: sets) if sets else None,
-        evaluate=learner.evaluate if sets else None,
-        prepare=device_batch,
         format_log=_log_line,
         samples_per_step=config.batch_size,
         flops_per_step=flops,

@@ -23,15 +23,13 @@ import ml_collections
 import numpy as np
 import optax
 
-from learners.transition.learner import TrainState
+from learners.common.evaluation import weighted_means
+from learners.common.state import TrainState
 from networks.chess_state import NUM_ACTIONS
-from networks.transition_model import TransitionModel, TransitionModelSpec
+from networks.planning_model import TRUNK, model_spec
+from networks.transition_model import TransitionModel
 
 METRIC_KEYS = ("loss", "policy_ce", "policy_top1", "policy_top5", "value_mse", "value_sign")
-
-
-def model_spec(config: ml_collections.ConfigDict) -> TransitionModelSpec:
-    return TransitionModelSpec(**config.model.to_dict())
 
 
 def learning_rate_schedule(config: ml_collections.ConfigDict) -> optax.Schedule:
@@ -57,7 +55,8 @@ def device_batch(batch: Mapping[str, np.ndarray]) -> dict[str, jax.Array]:
 class TrunkLearner:
     """Model + optimiser + jitted train / eval steps of the trunk."""
 
-    path = "trunk"  # what an agent's model bundle reports: no dynamics to search with
+    path = TRUNK  # what an agent's model bundle reports: no dynamics to search with
+    device_batch = staticmethod(device_batch)
 
     def __init__(self, config: ml_collections.ConfigDict):
         if config.model.num_codebooks:
@@ -74,6 +73,14 @@ class TrunkLearner:
         )
         self.train_step = jax.jit(self._train_step)
         self.eval_step = jax.jit(self._metrics)
+
+    def dummy_batch(self) -> dict[str, np.ndarray]:
+        """One zero position row (what ``init`` needs)."""
+        return {
+            "observation": np.zeros((1, 72), np.int32),
+            "action": np.zeros(1, np.int32),
+            "value": np.zeros(1, np.float32),
+        }
 
     def init(self, batch: Mapping[str, np.ndarray]) -> TrainState:
         """Fresh trunk parameters; ``batch`` only fixes shapes."""
@@ -130,17 +137,14 @@ class TrunkLearner:
 
     def evaluate_rows(self, params, batches: Iterable[Mapping[str, np.ndarray]]) -> dict:
         """Position-weighted means of ``METRIC_KEYS`` over host batches."""
-        totals = dict.fromkeys(METRIC_KEYS, 0.0)
-        n = 0
-        for batch in batches:
-            size = len(batch["action"])
-            m = jax.device_get(self.eval_step(params, device_batch(batch)))
-            for k in METRIC_KEYS:
-                totals[k] += float(m[k]) * size
-            n += size
-        if n == 0:
-            raise ValueError("validation batches hold no positions")
-        return {k: v / n for k, v in totals.items()}
+
+        def step(params, batch):
+            return self.eval_step(params, batch), batch["action"].shape[0], None
+
+        means, _ = weighted_means(
+            step, params, batches, device_batch, None, "validation batches hold no positions"
+        )
+        return means
 
     def evaluate(self, state: TrainState, sets: Mapping[str, Iterable]) -> dict[str, float]:
         """``{set name: batches}`` -> ``{"<set>/<metric>": mean}``."""

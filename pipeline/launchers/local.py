@@ -3,9 +3,14 @@
 Each node runs in a ``spawn`` process with its output in ``WORKDIR/logs/NODE.log``.
 The supervisor starts nodes when the jobs they wait for have finished,
 restarts a node that crashed (non-zero exit, including being killed) up to its
-``max_restarts``, stops the services once every job is done, and on Ctrl-C
-(or any failure) stops every node: first by the shared stop flag, then SIGTERM,
-then SIGKILL. Node PIDs are published in the registry as ``pid.NODE``.
+``max_restarts``, stops the services once every job is done, and on Ctrl-C,
+SIGTERM (``pipeline.signals``) or any failure stops every node: SIGTERM and the
+shared stop flag, then SIGKILL for what still runs after ``stop_timeout_s``.
+A node takes SIGTERM as a request to stop (learners save a checkpoint, also
+while they wait for a batch) and then exits with 143, so a node stopped from
+outside the program is restarted like a crashed one. Nodes get SIGTERM too when
+the launcher process dies (even by SIGKILL). Node PIDs are published in the
+registry as ``pid.NODE``.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import os
 import sys
 import time
 
+from pipeline import signals
 from pipeline.program import JOB, SERVICE, FileRegistry, NodeContext, NodeSpec, Program
 
 log = logging.getLogger(__name__)
@@ -36,15 +42,29 @@ def _node_main(spec: NodeSpec, workdir: str, attempt: int, stop_event) -> None:
             format=f"%(asctime)s {spec.name} %(levelname)s %(name)s: %(message)s",
         )
         logging.info("starting (attempt %d)", attempt)
-        ctx = NodeContext(spec.name, workdir, FileRegistry(workdir), stop_event.is_set, attempt)
-        try:
-            spec.resolve()(ctx, **dict(spec.kwargs))
-        except KeyboardInterrupt:
-            logging.warning("interrupted")
-            raise SystemExit(130) from None
-        except BaseException:
-            logging.exception("node failed")
-            raise SystemExit(1) from None
+        signals.die_with_parent()
+        with signals.node_sigterm() as terminated:
+            ctx = NodeContext(
+                spec.name,
+                workdir,
+                FileRegistry(workdir),
+                lambda: terminated() or stop_event.is_set(),
+                attempt,
+            )
+            try:
+                spec.resolve()(ctx, **dict(spec.kwargs))
+            except KeyboardInterrupt:
+                logging.warning("interrupted")
+                raise SystemExit(130) from None
+            except BaseException as e:
+                if terminated():  # e.g. a lookup or a data wait ended by the stop
+                    logging.warning("stopped by SIGTERM: %r", e)
+                    raise SystemExit(signals.EXIT_SIGTERM) from None
+                logging.exception("node failed")
+                raise SystemExit(1) from None
+            if terminated():
+                logging.warning("stopped by SIGTERM")
+                raise SystemExit(signals.EXIT_SIGTERM)
         logging.info("finished")
 
 
@@ -121,18 +141,24 @@ class LocalLauncher:
                         f"{os.path.join(self.program.workdir, 'logs', state.spec.name + '.log')}"
                     )
 
+    def running(self) -> list[str]:
+        """Names of the nodes started and not finished (crashed ones included)."""
+        return [n for n, s in self.nodes.items() if s.status == "running"]
+
     def stop_all(self) -> None:
-        """Stop flag, then SIGTERM, then SIGKILL for whatever still runs."""
-        self._stop.set()
+        """SIGTERM and the stop flag, then SIGKILL for whatever runs after ``stop_timeout_s``."""
         running = [s for s in self.nodes.values() if s.process is not None and s.process.is_alive()]
+        for s in running:  # SIGTERM first: a learner that sees the flag first saves nothing
+            s.process.terminate()
+        self._stop.set()
         deadline = time.time() + self.stop_timeout_s
         for s in running:
             s.process.join(max(0.0, deadline - time.time()))
         for s in running:
             if s.process.is_alive():
-                s.process.terminate()
-                s.process.join(5)
-            if s.process.is_alive():
+                log.warning(
+                    "node %s ignored SIGTERM for %.0f s: SIGKILL", s.spec.name, self.stop_timeout_s
+                )
                 s.process.kill()
                 s.process.join()
             if s.status == "running":
@@ -148,14 +174,16 @@ class LocalLauncher:
             self.program.workdir,
         )
         try:
-            while not self._jobs_done():
-                self._poll()
-                time.sleep(self.poll_s)
-        except KeyboardInterrupt:
-            log.warning("interrupted: stopping all nodes")
+            with signals.raise_on_sigterm():
+                while not self._jobs_done():
+                    self._poll()
+                    time.sleep(self.poll_s)
+        except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM (signals.Terminated)
+            log.warning("%s: stopping all nodes", e or "interrupted")
             raise
         finally:
-            self.stop_all()
+            with signals.sigterm_ignored():  # a later SIGTERM cannot cut the stop short
+                self.stop_all()
         return self.status()
 
     def status(self) -> dict:

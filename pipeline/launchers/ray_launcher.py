@@ -7,6 +7,20 @@ Each node is an actor created with ``max_restarts=spec.max_restarts`` and
 one and re-runs the node's ``run`` call, which resumes from its own
 checkpoints. A named registry actor replaces the file registry (so nodes on
 different machines find each other) and carries the stop flag.
+
+Placement (``ray_placement``): a node spec's ``resources`` pin its actor to Ray
+nodes offering them; its ``prefer_resources`` start it on such a node and let a
+restart after that node is lost go to any node with room; the registry stays
+on the driver's node. On a lost Ray node Ray restarts its actors elsewhere
+(they count against ``max_restarts``) and they resume from their checkpoints
+(the workdir must be shared by the machines).
+
+Stopping (``pipeline.signals``): SIGTERM or Ctrl-C to the launcher raises the
+stop flag; each node turns it into a SIGTERM to its own process, which it takes
+as a request to stop (learners save a checkpoint, also while they wait for a
+batch); nodes still running after ``stop_timeout_s`` are killed. A node that
+gets SIGTERM from outside the program stops the same way and then exits, so
+Ray restarts it like a crashed one.
 """
 
 from __future__ import annotations
@@ -17,6 +31,8 @@ import time
 
 import ray
 
+from pipeline import signals
+from pipeline.launchers import ray_placement
 from pipeline.program import JOB, NodeContext, NodeSpec, Program
 
 log = logging.getLogger(__name__)
@@ -82,14 +98,24 @@ class NodeActor:
         return os.getpid()
 
     def run(self):
-        ctx = NodeContext(
-            self.spec.name,
-            self.workdir,
-            self.registry,
-            self.registry.stopped,
-            attempt=int(self.attempt),
-        )
-        self.spec.resolve()(ctx, **dict(self.spec.kwargs))
+        # The program's stop becomes a SIGTERM to this process: one path for both.
+        with signals.node_sigterm() as terminated:
+            forwarding = signals.forward_stop(self.registry.stopped)
+            ctx = NodeContext(
+                self.spec.name, self.workdir, self.registry, terminated, attempt=int(self.attempt)
+            )
+            try:
+                self.spec.resolve()(ctx, **dict(self.spec.kwargs))
+            except BaseException as e:
+                if not terminated():
+                    raise
+                logging.warning("%s stopped by SIGTERM: %r", self.spec.name, e)
+            finally:
+                forwarding.set()
+            if terminated() and not self.registry.stopped():
+                logging.warning("%s: SIGTERM from outside the program; exiting", self.spec.name)
+                logging.shutdown()
+                os._exit(signals.EXIT_SIGTERM)  # Ray restarts the actor and reruns the node
         return self.spec.name
 
 
@@ -113,7 +139,10 @@ class RayLauncher:
             else:
                 ray.init(num_cpus=num_cpus, include_dashboard=False)
         os.makedirs(program.workdir, exist_ok=True)
-        self.registry = RegistryActor.remote()
+        self.registry = RegistryActor.options(
+            scheduling_strategy=ray_placement.driver_node()
+        ).remote()
+        self._placer = ray_placement.Placer()
         self.actors: dict[str, object] = {}
         self.refs: dict[str, object] = {}
         self.done: set[str] = set()
@@ -124,38 +153,29 @@ class RayLauncher:
             max_restarts=spec.max_restarts,
             max_task_retries=spec.max_restarts,
             num_cpus=spec.num_cpus,
+            **self._placer.options(spec),
         )
         actor = actor_cls.remote(spec, self.program.workdir, self.registry)
         self.actors[spec.name] = actor
         self.refs[spec.name] = actor.run.remote()
         log.info("node %s started as a Ray actor", spec.name)
 
+    def running(self) -> list[str]:
+        """Names of the nodes started and not finished."""
+        return [n for n in self.actors if n not in self.done]
+
     def run(self) -> dict:
         order = self.program.start_order()
         failures = {}
         try:
-            while True:
-                for spec in order:
-                    if spec.name not in self.actors and set(spec.after) <= self.done:
-                        self._start(spec)
-                pending = {n: r for n, r in self.refs.items() if n not in self.done}
-                if pending:
-                    ready, _ = ray.wait(list(pending.values()), timeout=self.poll_s)
-                    for name, ref in pending.items():
-                        if ref in ready:
-                            try:
-                                ray.get(ref)
-                            except Exception as e:  # noqa: BLE001 - reported below
-                                failures[name] = repr(e)
-                                raise RuntimeError(
-                                    f"node {name} failed after its restarts: {e}"
-                                ) from e
-                            self.done.add(name)
-                jobs = {s.name for s in order if s.role == JOB}
-                if jobs <= self.done:
-                    break
+            with signals.raise_on_sigterm():
+                self._supervise(order, failures)
+        except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM (signals.Terminated)
+            log.warning("%s: stopping all nodes", e or "interrupted")
+            raise
         finally:
-            self.stop_all()
+            with signals.sigterm_ignored():  # a later SIGTERM cannot cut the stop short
+                self.stop_all()
         return {
             s.name: {
                 "status": "done" if s.name in self.done else "stopped",
@@ -163,6 +183,27 @@ class RayLauncher:
             }
             for s in order
         }
+
+    def _supervise(self, order: list[NodeSpec], failures: dict) -> None:
+        """Starts nodes as their jobs finish; returns when every job is done."""
+        while True:
+            for spec in order:
+                if spec.name not in self.actors and set(spec.after) <= self.done:
+                    self._start(spec)
+            pending = {n: r for n, r in self.refs.items() if n not in self.done}
+            if pending:
+                ready, _ = ray.wait(list(pending.values()), timeout=self.poll_s)
+                for name, ref in pending.items():
+                    if ref in ready:
+                        try:
+                            ray.get(ref)
+                        except Exception as e:  # noqa: BLE001 - reported below
+                            failures[name] = repr(e)
+                            raise RuntimeError(f"node {name} failed after its restarts: {e}") from e
+                        self.done.add(name)
+            jobs = {s.name for s in order if s.role == JOB}
+            if jobs <= self.done:
+                break
 
     def stop_all(self) -> None:
         ray.get(self.registry.stop.remote())

@@ -251,6 +251,8 @@ def feed_windows(
     keep_filled: bool = False,
     wait_log_s: float = 10.0,
     probe_timeout_s: float = 5.0,
+    connect_timeout_s: float | None = None,
+    node: str | None = None,
 ) -> int:
     """Inserts items until ``stop`` is set or ``max_items``; returns the item count.
 
@@ -271,17 +273,27 @@ def feed_windows(
     after its pass but watches the server (every ``wait_log_s``) until
     ``stop``, and refills the table after a restart the same way; the count
     returned includes those items.
+
+    No server answering for ``connect_timeout_s`` (at the start or after losing
+    it; None: no limit) raises ``follow.ReplayUnreachableError`` naming
+    ``node`` (the program node, in log lines and errors) and the address.
+    A truncated or corrupt shard is skipped from its first bad record on (a
+    warning names the file and the records read before it;
+    ``beam_jobs.shard_records``); the other shards go on.
     """
+    from beam_jobs import shard_records
     from pipeline.replay import follow, item_format
 
     stop = stop or threading.Event()
+    who = f"feeder {worker_index}" if node is None else f"node {node} (feeder {worker_index})"
     follower = follow.Follower(
         server_address,
         table,
         lookup_address,
         probe_timeout_s=probe_timeout_s,
         log_every_s=wait_log_s,
-        who=f"feeder {worker_index}",
+        who=who,
+        connect_timeout_s=connect_timeout_s,
     )
     found = follower.find(None, stop)  # raises ValueError when the table is missing
     if found is None:
@@ -297,6 +309,7 @@ def feed_windows(
         packed=True,
         shard=(worker_index, num_workers),
         num_codebooks=num_codebooks,
+        corrupt=shard_records.CorruptShards(who),
     ).batch(group, drop_remainder=True)
     feeder = _WindowFeeder(
         follower,

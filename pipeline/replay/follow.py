@@ -15,7 +15,11 @@ then use a ``Follower``:
   reconnect, or None with the table's info;
 * ``Follower.find(reason, stop)`` logs the reason, then looks the address up
   and probes it until a server with the table answers, and logs the new
-  address and how long the client waited.
+  address and how long the client waited. With ``connect_timeout_s`` it gives
+  up after that long without an answer and raises ``ReplayUnreachableError``
+  naming the client (its node) and the addresses it tried: an address nothing
+  listens on, or a registry entry of a dead server that is never replaced,
+  ends the client with that error instead of a wait without end.
 
 A same-port restart needs no reconnection: Reverb's samplers and writers carry
 on with the new server by themselves (gRPC reconnects the channel).
@@ -32,6 +36,10 @@ from collections.abc import Callable
 log = logging.getLogger(__name__)
 
 
+class ReplayUnreachableError(TimeoutError):
+    """No replay server answered within the client's ``connect_timeout_s``."""
+
+
 def is_connection_error(error: BaseException) -> bool:
     """Whether ``error`` may come from a lost or unreachable server.
 
@@ -39,11 +47,12 @@ def is_connection_error(error: BaseException) -> bool:
     closed``, ``Socket closed``, ``Connection refused``) or as its own
     ``reverb.errors.ReverbError`` (``DeadlineExceededError``); TensorFlow ops as
     ``tf.errors.OpError`` (``UnavailableError``, ...). A ``ValueError`` or
-    ``TypeError`` (a wrong table, signature or batch size) is not one.
+    ``TypeError`` (a wrong table, signature or batch size) is not one, nor is a
+    ``ReplayUnreachableError`` (the client's verdict after its connect timeout).
     """
     import reverb
 
-    if isinstance(error, (ValueError, TypeError, InterruptedError)):
+    if isinstance(error, (ValueError, TypeError, InterruptedError, ReplayUnreachableError)):
         return False
     if isinstance(error, (RuntimeError, ConnectionError, TimeoutError, reverb.errors.ReverbError)):
         return True
@@ -96,8 +105,11 @@ class Follower:
       probe_timeout_s: deadline of one ``ServerInfo`` probe.
       log_every_s: the interval of the waiting lines (shared by every thread of
         the client, see ``log_waiting``).
-      who: the client's name in its log lines.
+      who: the client's name in its log lines and errors (e.g. ``node feeder_0
+        (feeder 0)``).
       poll_s: pause between the probes of ``find``.
+      connect_timeout_s: how long ``find`` waits for a server to answer before
+        it raises ``ReplayUnreachableError``; None: until stopped.
     """
 
     def __init__(
@@ -109,7 +121,10 @@ class Follower:
         log_every_s: float = 10.0,
         who: str = "replay client",
         poll_s: float = 0.25,
+        connect_timeout_s: float | None = None,
     ):
+        if connect_timeout_s is not None and connect_timeout_s <= 0:
+            raise ValueError(f"{who}: connect_timeout_s must be > 0, got {connect_timeout_s}")
         self.address = address
         self.table = table
         self._lookup = lookup_address
@@ -117,6 +132,7 @@ class Follower:
         self.log_every_s = log_every_s
         self.who = who
         self.poll_s = poll_s
+        self.connect_timeout_s = connect_timeout_s
         self._lock = threading.Lock()
         self._last_wait_log = -math.inf
 
@@ -169,7 +185,8 @@ class Follower:
         last made progress (``time.monotonic()``), for the waiting time logged.
         ``address``: the client's address so far (default: the last one found);
         it is probed while the registry names none.
-        Raises ``ValueError`` if a server answers without the table.
+        Raises ``ValueError`` if a server answers without the table, and
+        ``ReplayUnreachableError`` when none answered for ``connect_timeout_s``.
         """
         previous = address or self.address
         start = time.monotonic()
@@ -184,12 +201,18 @@ class Follower:
         last_log = start
         tried = None
         tries = 0
+        addresses: list[str] = []  # the addresses probed, in the order first tried
         while not stop.is_set():
             address = self.registry_address() or previous
+            if address not in addresses:
+                addresses.append(address)
             # The lost address is probed briefly (it is likely dead and the registry
             # may name a new one any moment), with the full deadline every 4th try.
             brief = reason is not None and address == previous and tries % 4 != 3
             timeout_s = min(1.0, self.probe_timeout_s) if brief else self.probe_timeout_s
+            if self.connect_timeout_s is not None:  # not far past the connect timeout
+                left = self.connect_timeout_s - (time.monotonic() - start)
+                timeout_s = max(min(timeout_s, left), 1.0)
             tries += 1
             info = probe(address, self.table, timeout_s)
             now = time.monotonic()
@@ -222,6 +245,8 @@ class Follower:
                     )
                 self.address = address
                 return address, info
+            if self.connect_timeout_s is not None and now - start >= self.connect_timeout_s:
+                raise self._unreachable(reason, addresses, now - start)
             if now - last_log >= self.log_every_s or tried is None:
                 log.warning(
                     "%s: no replay server answers at %s yet (looking for %.1f s)",
@@ -233,3 +258,15 @@ class Follower:
             tried = address
             stop.wait(self.poll_s)
         return None
+
+    def _unreachable(
+        self, reason: str | None, addresses: list[str], waited_s: float
+    ) -> ReplayUnreachableError:
+        where = " or ".join(addresses)
+        looked_up = " (the address the registry holds)" if self._lookup is not None else ""
+        lost = "" if reason is None else f"; it was lost when {reason}"
+        return ReplayUnreachableError(
+            f"{self.who}: no replay server with table {self.table!r} answered at {where}"
+            f"{looked_up} for {waited_s:.1f} s (connect timeout "
+            f"{self.connect_timeout_s:g} s: replay.connect_timeout_s){lost}"
+        )

@@ -50,7 +50,9 @@ class BatchIterator:
     Subclasses implement ``_producer_targets()``: one callable per thread, each
     looping until ``self._closed`` is set and handing batches to ``self._put``.
     The first producer error ends the iteration: ``__next__`` raises it (as the
-    cause of a RuntimeError) and the other producers stop.
+    cause of a RuntimeError) and the other producers stop. ``close()`` (from
+    any thread) ends it too: a consumer waiting in ``__next__`` gets
+    StopIteration once the queue is empty.
     """
 
     def __init__(self, prefetch: int = 4):
@@ -88,7 +90,7 @@ class BatchIterator:
     def _raise_end(self):
         self._ended = True
         if self._error is not None:
-            raise RuntimeError("batch producer failed") from self._error
+            raise RuntimeError(f"batch producer failed: {self._error}") from self._error
         raise StopIteration
 
     def __next__(self) -> dict:
@@ -103,10 +105,20 @@ class BatchIterator:
             ]
             for thread in self._threads:
                 thread.start()
-        item = self._queue.get()
+        while True:
+            try:
+                item = self._queue.get(timeout=0.1)
+                break
+            except queue.Empty:
+                if self._closed.is_set():  # closed with nothing left to hand out
+                    self._raise_end()
         if item is _END:
             self._raise_end()
         return item
+
+    @property
+    def closed(self) -> bool:
+        return self._closed.is_set()
 
     def close(self) -> None:
         self._closed.set()
@@ -176,7 +188,10 @@ class ReverbBatchIterator(BatchIterator):
     A sampler blocked on a dead server cannot be cancelled (Reverb's sampler
     has no timeout); its thread is left behind (a daemon) and drops whatever it
     returns. The same sampler error ``max_errors`` times in a row without a
-    batch in between ends the iteration with that error.
+    batch in between ends the iteration with that error, and so does no server
+    answering for ``connect_timeout_s`` (at the start or after losing it;
+    None: no limit): ``follow.ReplayUnreachableError`` naming ``node`` (the
+    program node, in log lines and errors) and the address.
     """
 
     def __init__(
@@ -192,6 +207,8 @@ class ReverbBatchIterator(BatchIterator):
         wait_log_s: float = 10.0,
         probe_timeout_s: float = 5.0,
         max_errors: int = 5,
+        connect_timeout_s: float | None = None,
+        node: str | None = None,
     ):
         super().__init__(prefetch)
         if sampler_threads < 1:
@@ -210,6 +227,8 @@ class ReverbBatchIterator(BatchIterator):
         self._wait_log_s = wait_log_s
         self._probe_timeout_s = probe_timeout_s
         self._max_errors = max_errors
+        self._connect_timeout_s = connect_timeout_s
+        self._node = node
         self._poll_s = min(0.25, wait_log_s / 4)
         self.reconnects = 0  # new samplers started after a lost server or a stall
 
@@ -233,8 +252,11 @@ class ReverbBatchIterator(BatchIterator):
             self._lookup,
             probe_timeout_s=self._probe_timeout_s,
             log_every_s=self._wait_log_s,
-            who=f"sampler of {self._table}",
+            who=f"sampler of {self._table}"
+            if self._node is None
+            else f"node {self._node} (sampler of {self._table})",
             poll_s=self._poll_s,
+            connect_timeout_s=self._connect_timeout_s,
         )
         found = self._follower.find(None, self._closed)  # raises ValueError without the table
         if found is None:  # closed before the first batch

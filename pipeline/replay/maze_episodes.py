@@ -57,7 +57,7 @@ def make_episode_table(cfg) -> reverb.Table:
     """Queue table (FIFO sampler and remover, each item sampled once, ``Queue``
     rate limiter: inserts block at ``cfg.max_size``, nothing is evicted)."""
     return reverb.Table.queue(
-        name=cfg.get("table", DEFAULT_TABLE),
+        name=cfg.table,
         max_size=int(cfg.max_size),
         signature=episode_signature(),
     )
@@ -66,7 +66,7 @@ def make_episode_table(cfg) -> reverb.Table:
 def start_server(cfg, port: int | None = None) -> reverb.Server:
     """A Reverb server holding the episode table, on ``port`` (default
     ``cfg.port``; 0 or None: a free port, see ``server.port``)."""
-    port = port if port is not None else cfg.get("port", None)
+    port = port if port is not None else cfg.port
     return reverb.Server([make_episode_table(cfg)], port=port or None)
 
 

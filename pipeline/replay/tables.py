@@ -55,19 +55,19 @@ def make_window_table(config) -> reverb.Table:
     replay = config.replay
     return reverb.Table(
         name=replay.table,
-        sampler=make_selector(replay.sampler, replay.get("priority_exponent", 1.0)),
+        sampler=make_selector(replay.sampler, replay.priority_exponent),
         remover=make_selector(replay.remover),
         max_size=replay.max_size,
         rate_limiter=make_rate_limiter(replay.rate_limiter),
-        max_times_sampled=replay.get("max_times_sampled", 0),
+        max_times_sampled=replay.max_times_sampled,
         signature=item_format.table_signature(
             readers.window_signature(
                 config.windows.length,
                 packed=True,
-                group=replay.get("windows_per_item", 1),
-                num_codebooks=config.windows.get("num_codebooks", 0),
+                group=replay.windows_per_item,
+                num_codebooks=config.windows.num_codebooks,
             ),
-            replay.get("item_format", "columns"),
+            replay.item_format,
         ),
     )
 

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import io
+import os
+import re
+import subprocess
 import sys
 import threading
 import time
@@ -176,3 +179,53 @@ def test_server_is_thread_safe_for_isready_during_search():
     assert out.lines()[-1] == "readyok"
     server.handle("stop")
     assert out.lines()[-1].startswith("bestmove")
+
+
+# Every line an engine may write to stdout in answer to uci / isready / position / go.
+UCI_RESPONSE = re.compile(
+    r"(id (name|author) \S.*|uciok|readyok|option name \S.*|info( \S+)+"
+    r"|bestmove ([a-h][1-8][a-h][1-8][qrbn]?|0000)( ponder \S+)?)"
+)
+COMMITTED_AGENTS = [
+    "imitation,checkpoint=pretrained/transition_vq_hybrid_cpu_small",
+    "vq_hybrid,checkpoint=pretrained/transition_vq_hybrid_cpu_small,simulations=2",
+]
+
+
+def run_uci_process(agent: str, *flags: str) -> tuple[list[str], str]:
+    """(stdout lines, stderr) of ``python -m actors.uci`` answering one search, with
+    none of the log-level variables it would otherwise inherit from the caller."""
+    env = {k: v for k, v in os.environ.items() if k not in uci.QUIET_ENVIRONMENT}
+    proc = subprocess.run(
+        [sys.executable, "-m", "actors.uci", "--agent", agent, *flags],
+        input="uci\nisready\nposition startpos\ngo nodes 2\nquit\n",
+        capture_output=True,
+        text=True,
+        cwd=REPO_ROOT,
+        env=env,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout.splitlines(), proc.stderr
+
+
+def assert_uci_answers(lines: list[str]) -> None:
+    bad = [line for line in lines if not UCI_RESPONSE.fullmatch(line)]
+    assert not bad, f"non-UCI lines on stdout: {bad}"
+    assert lines.index("uciok") < lines.index("readyok"), lines
+    best = [line for line in lines if line.startswith("bestmove")]
+    assert len(best) == 1, lines
+    assert chess.Move.from_uci(best[0].split()[1]) in chess.Board().legal_moves
+
+
+@pytest.mark.parametrize("agent", COMMITTED_AGENTS)
+def test_uci_process_writes_only_uci_and_nothing_on_stderr(agent):
+    lines, err = run_uci_process(agent)
+    assert_uci_answers(lines)
+    assert err == ""
+
+
+def test_uci_process_verbose_logs_on_stderr():
+    lines, err = run_uci_process(COMMITTED_AGENTS[0], "--verbose")
+    assert_uci_answers(lines)  # the logs never reach stdout
+    assert "INFO" in err and "checkpoint" in err

@@ -13,7 +13,7 @@ import pytest
 from actors import mcts
 from actors.agents import make_agent
 from actors.agents.learned import MCTSAgent
-from actors.agents.model_bundle import ModelBundle, dummy_window
+from actors.agents.model_bundle import ModelBundle
 from actors.agents.random_agent import RandomAgent
 from configs import transition as transition_configs
 from envs.chess import actions as chess_actions
@@ -69,7 +69,7 @@ def _bundle(path: str, k: int = 4, m: int | None = None, seed: int = 0) -> Model
         config.model.num_codebooks = m
     config.seed = seed
     learner = TransitionLearner(config)
-    return ModelBundle(learner, learner.init(dummy_window(config)).params, 0, "random")
+    return ModelBundle(learner, learner.init(learner.dummy_batch()).params, 0, "random")
 
 
 BOARDS = [chess.Board(), chess.Board("4k3/8/8/8/8/8/4P3/4K3 w - - 0 1")]
@@ -107,7 +107,7 @@ def test_cpu_small_hybrid_tree_is_c_wide_not_4096():
     """Shapes only (jax.eval_shape): no 4096-wide [B, N, W] arrays at cpu_small size."""
     config = transition_configs.make("vq_hybrid", "cpu_small")
     learner = TransitionLearner(config)
-    w = dummy_window(config)
+    w = learner.dummy_batch()
     params = jax.eval_shape(
         lambda key: learner.network.init(
             key, w["observation"][:, 0], w["action"][:, 0], w["codes"][:, 0]
@@ -201,7 +201,7 @@ def test_vq_pure_code_repeat_rule_compares_codes():
     head = params["heads"]["code_out"]
     head["kernel"] = jnp.zeros_like(head["kernel"])
     head["bias"] = jnp.tile(jnp.array([5.0, 0.0, 1.0, 2.0]), 4)  # code 0 in every codebook
-    bundle = ModelBundle(bundle.learner, params, 0, "constant codes")
+    bundle = ModelBundle(bundle.model, params, 0, "constant codes")
     fns = bundle.stochastic_fns(1, code_repeat_terminal=3)
     root = bundle.root(np.stack([chess_obs.encode_observation(BOARDS[0])]))
     root = root.replace(embedding=fns.root_embedding(root.embedding))

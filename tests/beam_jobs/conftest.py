@@ -7,11 +7,13 @@ import pathlib
 
 import pytest
 
+from configs.paths import chess_corpus
+
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]
 FIXTURE_PGN = REPO_ROOT / "fixtures" / "chess" / "games.pgn"
 FIXTURE_XZ = REPO_ROOT / "fixtures" / "chess" / "games.pgn.xz"
 TORTURE_PGN = REPO_ROOT / "tests" / "fixtures" / "pgn" / "torture.pgn"
-SHARED_CHESS = REPO_ROOT.parent / "shared" / "data" / "chess"
+SHARED_CHESS = pathlib.Path(chess_corpus())  # the corpus under the data root
 
 
 def run_job(inputs, output_dir, *extra) -> dict:

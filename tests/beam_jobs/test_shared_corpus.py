@@ -1,4 +1,4 @@
-"""Checks on the real corpus (``../shared/data/chess`` from the repo root)."""
+"""Checks on the real corpus (``chess/`` under the data root, ``configs/paths.py``)."""
 
 import io
 import itertools
@@ -13,7 +13,7 @@ from tests.beam_jobs.conftest import SHARED_CHESS
 
 pytestmark = [
     pytest.mark.shared_data,
-    pytest.mark.skipif(not SHARED_CHESS.is_dir(), reason="needs ../shared/data/chess"),
+    pytest.mark.skipif(not SHARED_CHESS.is_dir(), reason=f"needs the corpus at {SHARED_CHESS}"),
 ]
 
 

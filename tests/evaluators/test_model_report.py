@@ -7,6 +7,7 @@ import itertools
 import json
 import os
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -15,7 +16,7 @@ from beam_jobs import game_processing, pgn_io, schema, splits
 from envs.chess import actions as chess_actions
 from envs.chess import observation as chess_obs
 from evaluators import model_report
-from learners.transition import losses
+from learners.transition import losses, paths
 from tests.conftest import REPO_ROOT
 from tests.learners.test_transition import real_windows
 
@@ -60,15 +61,21 @@ def write_records(directory, view: str, num_games: int = 8, num_codebooks: int =
     return os.path.join(directory, f"trajectories-*{schema.RECORD_SUFFIX}")
 
 
+def path_batch(bundle, window):
+    """The path batch (device arrays) the bundle's model unrolls on."""
+    batch = paths.path_batch(window, bundle.path, bundle.spec.num_codebooks)
+    return {k: jnp.asarray(v) for k, v in batch.items()}
+
+
 def test_accuracies_match_numpy_on_the_models_own_logits(hybrid_ckpt):
     bundle = ModelBundle.load(hybrid_ckpt)
-    m = bundle.learner.config.unroll_steps
-    kinds = bundle.learner.kinds
+    m = bundle.model.config.unroll_steps
+    kinds = paths.step_kinds(bundle.path, m)
     window = with_legal_masks(real_windows(6, m, seed=5, k=bundle.spec.codebook_size))
     window["policy_mask"][[1, 4], 1] = 0.0  # two padding steps at agent step 1
 
     def unroll():
-        batch = bundle.learner.to_path_batch(window)
+        batch = path_batch(bundle, window)
         return losses.unroll(bundle.network, bundle.params, batch, kinds)
 
     # Label the model's favourite legal move and code in windows 0-3, step after
@@ -125,10 +132,10 @@ def test_accuracies_match_numpy_on_the_models_own_logits(hybrid_ckpt):
 
 def test_a_move_the_model_ranks_first_scores_one(muzero_ckpt):
     bundle = ModelBundle.load(muzero_ckpt)
-    m = bundle.learner.config.unroll_steps
+    m = bundle.model.config.unroll_steps
     window = with_legal_masks(real_windows(4, m, seed=2))
-    batch = bundle.learner.to_path_batch(window)
-    outs = losses.unroll(bundle.network, bundle.params, batch, bundle.learner.kinds)
+    batch = path_batch(bundle, window)
+    outs = losses.unroll(bundle.network, bundle.params, batch, paths.step_kinds(bundle.path, m))
     # Root: the model's own favourite legal move is the label -> legal top-1 == 1.
     legal_logits = np.where(window["legal_mask"][:, 0], np.asarray(outs[0]["policy_logits"]), -1e9)
     window["action"][:, 0] = np.argmax(legal_logits, -1)
@@ -142,7 +149,7 @@ def test_a_move_the_model_ranks_first_scores_one(muzero_ckpt):
 
 def test_masked_steps_are_excluded_and_padding_changes_nothing(hybrid_ckpt):
     bundle = ModelBundle.load(hybrid_ckpt)
-    m = bundle.learner.config.unroll_steps
+    m = bundle.model.config.unroll_steps
     window = with_legal_masks(real_windows(5, m, seed=7, k=bundle.spec.codebook_size))
     window["policy_mask"][:, m - 1] = [1, 0, 0, 1, 0]
     base = model_report.compute_report(bundle, [window])

@@ -32,6 +32,9 @@ def toy_config(**kw):
             tensorboard=False,
             prefetch=2,
             usage_window=6,
+            max_train_seconds=0.0,
+            budget_clock="wall",
+            peak_flops=0.0,
         )
     )
     c.update(kw)
@@ -45,6 +48,9 @@ def batches(start):
         rng = np.random.default_rng(s)
         yield {"x": rng.normal(size=(2, 3)).astype(np.float32)}
         s += 1
+
+
+DUMMY = {"x": np.zeros((1, 3), np.float32)}  # what init builds the state from
 
 
 def init(batch):
@@ -86,6 +92,7 @@ def run(config, workdir, num_steps=None, lines=None, evaluate=True, **kw):
         evaluate=lambda st, valid: {"w0": float(st.w[0]), "passes": float(len(valid))},
         format_eval=lambda step, v: f"valid step {step}: w0 {v['w0']:.4f}",
         samples_per_step=2,
+        dummy_batch=DUMMY,
         **kw,
     )
 
@@ -172,14 +179,18 @@ def test_iterator_error_propagates_and_closes(tmp_path):
         yield from (next(batches(s)) for s in range(start, start + 2))
 
     with pytest.raises(StopIteration):
-        run_training(c, init, train_step, short, str(tmp_path / "a"), log_fn=None)
+        run_training(
+            c, init, train_step, short, str(tmp_path / "a"), log_fn=None, dummy_batch=DUMMY
+        )
     # The checkpointer was closed: a new run on the same workdir starts cleanly.
     assert int(run(c, str(tmp_path / "a")).step) == 7
 
 
 def test_validation_batches_need_an_evaluate_hook():
     with pytest.raises(ValueError, match="evaluate"):
-        run_training(toy_config(), init, train_step, batches, None, 2, lambda: [], log_fn=None)
+        run_training(
+            toy_config(), init, train_step, batches, None, 2, lambda: [], None, dummy_batch=DUMMY
+        )
 
 
 def test_summary_writer_images_check_their_arrays(tmp_path):
@@ -210,7 +221,9 @@ def test_budget_stops_saves_and_carries_across_resumes(tmp_path, monkeypatch):
     c = toy_config(num_steps=100, eval_every=1000, max_train_seconds=35.0, budget_clock="wall")
     lines = []
     monkeypatch.setitem(budget_lib.CLOCKS, "wall", lambda: now[0])
-    state = run_training(c, init, ticking, batches, str(tmp_path), log_fn=lines.append)
+    state = run_training(
+        c, init, ticking, batches, str(tmp_path), log_fn=lines.append, dummy_batch=DUMMY
+    )
     assert int(state.step) == 4  # 40 s > 35 s after the 4th step
     assert any("budget of 35s reached at step 4" in ln for ln in lines)
     saved = json.loads((tmp_path / "budget.json").read_text())
@@ -218,7 +231,7 @@ def test_budget_stops_saves_and_carries_across_resumes(tmp_path, monkeypatch):
     assert 4 in [int(s) for s in os.listdir(tmp_path / "checkpoints")]
     # Resumed, the count goes on from 40 s: one more step and it stops again.
     c.max_train_seconds = 45.0
-    again = run_training(c, init, ticking, batches, str(tmp_path), log_fn=None)
+    again = run_training(c, init, ticking, batches, str(tmp_path), log_fn=None, dummy_batch=DUMMY)
     assert int(again.step) == 5
 
 
@@ -234,7 +247,9 @@ def test_sigterm_saves_and_stops(tmp_path):
     c = toy_config(num_steps=100, eval_every=1000, checkpoint_every=50)
     lines = []
     before = signal.getsignal(signal.SIGTERM)
-    state = run_training(c, init, term_at_three, batches, str(tmp_path), log_fn=lines.append)
+    state = run_training(
+        c, init, term_at_three, batches, str(tmp_path), log_fn=lines.append, dummy_batch=DUMMY
+    )
     assert int(state.step) == 3 and "SIGTERM: saving step 3 and stopping" in lines
     assert sorted(int(s) for s in os.listdir(tmp_path / "checkpoints")) == [3]
     assert signal.getsignal(signal.SIGTERM) is before  # the previous handler is given back
@@ -246,3 +261,39 @@ def test_flops_scalars(tmp_path):
     rec = [r for r in read_jsonl(str(tmp_path / "metrics.jsonl")) if "train/loss" in r][0]
     np.testing.assert_allclose(rec["train/flops_per_sec"], 5e8 * rec["train/steps_per_sec"])
     np.testing.assert_allclose(rec["train/flop_utilisation"], rec["train/flops_per_sec"] / 1e9)
+
+
+@pytest.mark.parametrize("how", ["truncate", "garble", "empty_metadata"])
+def test_a_corrupt_newest_step_is_named_set_aside_and_the_previous_one_resumed(tmp_path, how):
+    from tests.checkpoint_damage import damage_step
+
+    c = toy_config(num_steps=4, eval_every=100, checkpoint_every=2)
+    straight = run(c, str(tmp_path / "straight"), num_steps=6)
+    work = tmp_path / "run"
+    run(c, str(work))  # steps 2 and 4 saved
+    damage_step(str(work / "checkpoints" / "4"), how)
+    lines = []
+    state = run(c, str(work), num_steps=6, lines=lines)
+    bad = str(work / "checkpoints" / "4")
+    named = [ln for ln in lines if f"checkpoint step 4 ({bad}) is unreadable" in ln]
+    assert len(named) == 1 and named[0].endswith("falling back to step 2"), lines
+    assert f"moved unreadable checkpoint step 4 to {work / 'unreadable_checkpoints' / '4'}" in lines
+    assert "resumed from step 2" in lines
+    # Steps 3..6 trained again from step 2: the same as a run never interrupted.
+    assert int(state.step) == 6
+    np.testing.assert_array_equal(np.asarray(state.w), np.asarray(straight.w))
+    assert sorted(int(s) for s in os.listdir(work / "checkpoints")) == [2, 4, 6]
+    assert os.listdir(work / "unreadable_checkpoints") == ["4"]
+
+
+def test_no_readable_step_is_an_error_naming_the_step_and_moves_nothing(tmp_path):
+    from runstore.checkpoints import UnreadableCheckpointError
+    from tests.checkpoint_damage import damage_step
+
+    c = toy_config(num_steps=2, eval_every=100, checkpoint_every=2)
+    run(c, str(tmp_path))
+    damage_step(str(tmp_path / "checkpoints" / "2"), "truncate")
+    with pytest.raises(UnreadableCheckpointError, match=r"checkpoint step 2 \(.*/checkpoints/2\)"):
+        run(c, str(tmp_path), num_steps=4)
+    assert os.listdir(tmp_path / "checkpoints") == ["2"]  # not set aside: nothing older reads
+    assert not (tmp_path / "unreadable_checkpoints").exists()

@@ -16,10 +16,10 @@ from actors.maze_collection import collector_from_config
 from configs import maze_a2c as maze_a2c_configs
 from envs.maze import NUM_ACTIONS
 from envs.maze import episode_files as ef
-from learners.common.checkpointing import Checkpointer
 from learners.common.summary import read_jsonl
 from learners.maze_a2c import learner as a2c
 from networks.maze_agent import MazeAgentConfig, MazeAgentNet
+from runstore.checkpoints import Checkpointer
 
 IMAGE = 16
 EPISODE_STEPS = 6
@@ -231,3 +231,44 @@ def test_config_variants():
     assert maze_a2c_configs.get_config("paper").num_envs > small.num_envs
     with pytest.raises(ValueError, match="nope"):
         maze_a2c_configs.get_config("nope")
+
+
+def test_sigterm_saves_closes_the_actors_and_the_run_resumes(tmp_path):
+    import signal
+
+    config = _tiny_config()
+    config.checkpoint_every = 100  # only the final save writes the stopped step
+    workdir, episodes_dir = str(tmp_path / "work"), str(tmp_path / "episodes")
+    closed = []
+
+    class Preempted:
+        """The real collector; SIGTERM arrives while update 1's rollout plays."""
+
+        def __init__(self, apply_fn):
+            self.inner = collector_from_config(config, episodes_dir, apply_fn)
+            self.num_envs, self.unroll_length = self.inner.num_envs, self.inner.unroll_length
+
+        def rollout(self, params, learner_step, key):
+            if learner_step == 1:
+                os.kill(os.getpid(), signal.SIGTERM)
+            return self.inner.rollout(params, learner_step, key)
+
+        def close(self):
+            closed.append(True)
+
+    lines = []
+    state = a2c.train(config, Preempted, workdir, num_updates=6, log_fn=lines.append)
+    assert int(state.step) == 2 and "SIGTERM: saving step 2 and stopping" in lines
+    assert os.listdir(os.path.join(workdir, "checkpoints")) == ["2"]
+    assert closed == [True]
+    saved = Checkpointer(os.path.join(workdir, "checkpoints"), 0).restore(state)
+    for a, b in zip(jax.tree.leaves(saved), jax.tree.leaves(state), strict=True):
+        np.testing.assert_array_equal(a, b)
+    resumed = a2c.train(
+        config,
+        lambda fn: collector_from_config(config, episodes_dir, fn),
+        workdir,
+        num_updates=3,
+        log_fn=lines.append,
+    )
+    assert int(resumed.step) == 3 and "resumed from step 2" in lines

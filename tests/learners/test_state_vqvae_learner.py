@@ -162,3 +162,44 @@ def test_learning_rate_drops_multiply_at_their_steps():
     for bad in ("10", "x:0.5", "10:0", "-1:0.5"):
         with pytest.raises(ValueError, match="optim.drops"):
             parse_drops(bad)
+
+
+def test_a_stop_request_saves_and_stops_and_closes_the_data(transitions, tmp_path):
+    """What the program's learner node passes (``ctx.should_stop``): the loop saves the
+    step it reached and stops; the batch source is closed (its threads end)."""
+    import os
+
+    from learners.common.loop import MappedIterator
+
+    c = tiny_config()
+    c.checkpoint_every = 100  # only the stop's save writes a checkpoint
+    learner = StateVQVAELearner(c)
+    trained, closed, lines = [], [], []
+
+    class Source:
+        def __init__(self, start):
+            self._batches = data_lib.random_batches(transitions, c.batch_size, c.seed, start)
+
+        def __iter__(self):
+            return self
+
+        def __next__(self):
+            return next(self._batches)
+
+        def close(self):
+            closed.append(True)
+
+    original = learner.train_step
+    learner.train_step = lambda state, batch: (trained.append(1), original(state, batch))[1]
+    state = learner.train(
+        lambda start: MappedIterator(Source(start), lambda b: b),
+        str(tmp_path),
+        num_steps=50,
+        log_fn=lines.append,
+        should_stop=lambda: len(trained) >= 3,
+    )
+    assert int(state.step) == 3 and "stop requested: saving step 3 and stopping" in lines
+    assert os.listdir(tmp_path / "checkpoints") == ["3"]
+    assert closed == [True]
+    _, restored = restore_state(c, str(tmp_path / "checkpoints"))
+    assert int(restored.step) == 3

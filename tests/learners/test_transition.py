@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import jax
 import numpy as np
 import pytest
@@ -140,7 +142,7 @@ def test_sigterm_saves_and_stops_and_budget_counts_across_resumes(tmp_path):
     import os
     import signal
 
-    from learners.transition import learner as learner_lib
+    from learners.common import budget as budget_lib
 
     config = tiny_config("muzero_single_player")
     config.checkpoint_every = 100  # only the final save can write step 3
@@ -166,13 +168,13 @@ def test_sigterm_saves_and_stops_and_budget_counts_across_resumes(tmp_path):
     (tmp_path / "budget.json").write_text(
         json.dumps({"clock": "wall", "seconds_by_step": {str(stopped): 40.0}})
     )
-    b = learner_lib.TrainingBudget(str(tmp_path), "wall", stopped, clock_fn=lambda: now[0])
+    b = budget_lib.TrainingBudget(str(tmp_path), "wall", stopped, clock_fn=lambda: now[0])
     now[0] += 2.0
     assert b.used() == 42.0
     b.record(stopped + 1)
     saved = json.loads((tmp_path / "budget.json").read_text())["seconds_by_step"]
     assert saved == {str(stopped): 40.0, str(stopped + 1): 42.0}
-    assert learner_lib.TrainingBudget(str(tmp_path), "wall", 0).used() < 1.0  # fresh run
+    assert budget_lib.TrainingBudget(str(tmp_path), "wall", 0).used() < 1.0  # fresh run
     (tmp_path / "budget.json").write_text(
         json.dumps({"clock": "wall", "seconds_by_step": {str(stopped): 1e6}})
     )
@@ -180,4 +182,95 @@ def test_sigterm_saves_and_stops_and_budget_counts_across_resumes(tmp_path):
     state = TransitionLearner(config).train(make_iterator, str(tmp_path), 8, tensorboard=False)
     assert int(state.step) == stopped + 1
     with pytest.raises(ValueError, match="budget_clock"):
-        learner_lib.TrainingBudget(str(tmp_path), "cpu", 0)
+        budget_lib.TrainingBudget(str(tmp_path), "cpu", 0)
+
+
+def muzero_windows(n: int = 10) -> list[dict]:
+    """``n`` window batches [8, 3] without codes (the MuZero paths' data)."""
+    windows = [real_windows(8, 3, seed=i) for i in range(n)]
+    for w in windows:
+        w.pop("codes")
+    return windows
+
+
+class RecordingIterator:
+    """Windows from ``start`` on; records whether it was closed."""
+
+    def __init__(self, windows, start):
+        self._it = iter(windows[start:])
+        self.start = start
+        self.closed = False
+
+    def __iter__(self):
+        return self
+
+    def __next__(self):
+        return next(self._it)
+
+    def close(self):
+        self.closed = True
+
+
+def test_resume_asks_for_one_iterator_from_the_restored_step_and_closes_it(tmp_path):
+    config = tiny_config("muzero_single_player")
+    windows = muzero_windows()
+    made = []
+
+    def make_iterator(start):
+        made.append(RecordingIterator(windows, start))
+        return made[-1]
+
+    learner = TransitionLearner(config)
+    learner.train(make_iterator, str(tmp_path), 5, tensorboard=False)
+    state = learner.train(make_iterator, str(tmp_path), 8, tensorboard=False)
+    assert int(state.step) == 8
+    assert [(it.start, it.closed) for it in made] == [(0, True), (5, True)]
+
+
+def test_a_stop_request_saves_and_stops(tmp_path):
+    config = tiny_config("muzero_single_player")
+    config.checkpoint_every = 100
+    windows = muzero_windows()
+    steps = []
+
+    def make_iterator(start):
+        for i, w in enumerate(windows[start:], start):
+            steps.append(i)
+            yield w
+
+    lines = []
+    state = TransitionLearner(config).train(
+        make_iterator,
+        str(tmp_path),
+        8,
+        tensorboard=False,
+        should_stop=lambda: len(steps) >= 3,
+        log_fn=lines.append,
+    )
+    stopped = int(state.step)
+    assert 1 <= stopped <= 3 and f"stop requested: saving step {stopped} and stopping" in lines
+    assert os.listdir(tmp_path / "checkpoints") == [str(stopped)]
+
+
+def test_a_corrupt_newest_step_falls_back_to_the_previous_one(tmp_path):
+    from tests.checkpoint_damage import damage_step
+
+    config = tiny_config("muzero_single_player")
+    config.checkpoint_every = 2
+    windows = muzero_windows()
+    make = lambda start: iter(windows[start:])  # noqa: E731
+    straight = TransitionLearner(config).train(make, str(tmp_path / "a"), 6, tensorboard=False)
+    TransitionLearner(config).train(make, str(tmp_path / "b"), 4, tensorboard=False)
+    damage_step(str(tmp_path / "b" / "checkpoints" / "4"), "garble")
+    lines = []
+    resumed = TransitionLearner(config).train(
+        make, str(tmp_path / "b"), 6, tensorboard=False, log_fn=lines.append
+    )
+    assert any("checkpoint step 4" in ln and "falling back to step 2" in ln for ln in lines)
+    assert "resumed from step 2" in lines and int(resumed.step) == 6
+    for a, b in zip(
+        jax.tree_util.tree_leaves(straight.params),
+        jax.tree_util.tree_leaves(resumed.params),
+        strict=True,
+    ):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
