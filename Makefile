@@ -16,7 +16,7 @@ export TF_CPP_MIN_LOG_LEVEL ?= 2
 setup: system-deps $(STAMP)
 
 # Debian packages: Stockfish (lands in /usr/games), EGL/Mesa for headless MuJoCo,
-# g++ for the search's C++ kernel (actors/mcts/csrc, built on first use),
+# g++ for the search's C++ kernel (actors/mcts/cpu/csrc, built on first use),
 # and python3-venv when the interpreter cannot make a venv on its own.
 system-deps:
 	@missing=""; \
@@ -33,7 +33,7 @@ $(STAMP): requirements.lock pyproject.toml
 	$(VPY) -m pip install -q --disable-pip-version-check -r requirements.lock
 	$(VPY) -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
 	$(VPY) -m pip check
-	$(VPY) -c "from actors.mcts.top_k_logsumexp import native_status; print('top_k_logsumexp kernel:', native_status())"
+	$(VPY) -c "from actors.mcts.cpu.top_k_logsumexp import native_status; print('top_k_logsumexp kernel:', native_status())"
 	@touch $@
 
 # The main job: the whole pipeline at small scale on the embedded default

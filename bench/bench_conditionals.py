@@ -1,4 +1,4 @@
-"""Cost of a network call under ``jax.lax.cond`` vs ``actors.mcts.control_flow.run_if``.
+"""Cost of a network call under ``jax.lax.cond`` vs ``actors.mcts.cpu.control_flow.run_if``.
 
 XLA:CPU (jax 0.4.34) runs convolutions inside ``cond`` branches without its
 intra-op thread pool; ``run_if`` (a while loop of zero or one trips) keeps it.
@@ -26,7 +26,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from actors.mcts import control_flow  # noqa: E402
+from actors.mcts.cpu import control_flow  # noqa: E402
 from bench.bench_mcts_model import PRETRAINED, load_bundle, positions  # noqa: E402
 from bench.machine import describe  # noqa: E402
 

@@ -31,6 +31,7 @@ import numpy as np  # noqa: E402
 
 from actors import mcts  # noqa: E402
 from actors.mcts import tree as tree_lib  # noqa: E402
+from actors.mcts.cpu import compile_search  # noqa: E402
 from bench.machine import describe  # noqa: E402
 
 NUM_ACTIONS = 4672  # 8 x 8 x 73 chess moves
@@ -133,8 +134,11 @@ def policy_fns(num_simulations, top_k):
     except ImportError:
         pass
 
-    def wrap(fn):
-        return jax.jit(lambda p, k, r, inv: fn(p, k, r, invalid_actions=inv))
+    def wrap(fn):  # as the agents compile (the XLA:CPU layer on CPU, else jax.jit)
+        return compile_search(
+            lambda p, k, r, inv: fn(p, k, r, invalid_actions=inv),
+            batch_of=lambda *args: args[-1].shape[0],
+        )
 
     return {name: wrap(fn) for name, fn in fns.items()}
 

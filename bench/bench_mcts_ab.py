@@ -5,8 +5,7 @@ search, policies and what they import) as stand-in modules, builds the same jitt
 search (cpu_small VQHybrid network, neutral chance mode, 32 chance candidates)
 with both policies, and times them in alternating rounds, so both see the same
 machine state. Prints medians and each round's ratio. Both are built by
-``bench_mcts_model.search_fn``: this checkout's search reuses its last tree's
-buffers as the agents do; an older policy without ``tree_workspace`` allocates.
+``bench_mcts_model.search_fn`` (``actors.mcts.cpu.BatchJit``, as the agents).
 
     python bench/bench_mcts_ab.py --old-rev 44e4086 --runs 1/100 16/100 64/100 1/800
 """
@@ -44,6 +43,7 @@ from bench.bench_mcts_model import (  # noqa: E402
 _MODULES = (
     "base",
     "qtransforms",
+    "primitives",
     "control_flow",
     "selection",
     "tree",
@@ -64,6 +64,9 @@ def _rewire(text: str, loaded: dict) -> str:
             alias = alias or name
             if name in loaded:
                 lines.append(f"import {loaded[name].__name__} as {alias}")
+            elif importlib.util.find_spec(f"actors.mcts.{name}") is None:
+                # a module since moved into the CPU layer (e.g. top_k_logsumexp)
+                lines.append(f"from actors.mcts.cpu import {name} as {alias}")
             else:
                 lines.append(f"from actors.mcts import {name} as {alias}")
         return "\n".join(lines)

@@ -132,15 +132,17 @@ def replay_fn(fns, batch: int, sims: int, stub_slots: bool):
         _, _, acc = jax.lax.fori_loop(0, sims, body, (buf, emb, jnp.zeros((), jnp.float32)))
         return acc
 
-    return jax.jit(replay)
+    from actors.mcts.cpu import runtime as cpu_runtime
+
+    return jax.jit(cpu_runtime.with_cpu_primitives(replay))  # the search's CPU primitives
 
 
 def breakdown(bundle, batch: int, sims: int, rounds: int):
     from actors import mcts
-    from actors.mcts import xla_runtime
+    from actors.mcts.cpu import runtime as cpu_runtime
 
-    runtime = xla_runtime.runtime_for(batch, jax.default_backend())
-    options = xla_runtime.LEGACY_OPTIONS if runtime == "legacy" else {}
+    runtime = cpu_runtime.runtime_for(batch, jax.default_backend())
+    options = cpu_runtime.LEGACY_OPTIONS if runtime == "legacy" else {}
     fns = bundle.stochastic_fns(CHANCE_CANDIDATES)
     _, obs, legal = positions(batch)
     root = bundle.root(obs)

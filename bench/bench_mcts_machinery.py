@@ -12,7 +12,6 @@ writes, backup, tree allocation. Tree shapes differ from the real network's (oth
 values and priors); the call plan is printed.
 
     python bench/bench_mcts_machinery.py [--batch 16 64] [--sims 800] [--repeats 5]
-        [--fresh-tree] [--no-huge-pages]
 """
 
 from __future__ import annotations
@@ -72,12 +71,10 @@ class StandInFns:
         return out, dict(emb, state=nxt, codes=jnp.zeros_like(emb["codes"]))
 
 
-def machinery_row(
-    bundle, fns, batch: int, sims: int, repeats: int, reuse_tree: bool = True, huge_pages=True
-) -> dict:
+def machinery_row(bundle, fns, batch: int, sims: int, repeats: int) -> dict:
     """Search with ``fns`` and the stand-in calls alone, in alternating rounds."""
     from actors import mcts
-    from actors.mcts import xla_runtime
+    from actors.mcts import cpu
 
     _, obs, legal = model.positions(batch)
     root = bundle.root(obs)
@@ -86,14 +83,12 @@ def machinery_row(
         fns,
         sims,
         mcts.stochastic_muzero_policy,
-        reuse_tree=reuse_tree,
-        huge_pages=huge_pages,
         chance_mode="neutral",
         dirichlet_fraction=0.0,
     )
     args = (bundle.params, key, root.prior_logits, root.value, root.embedding, jnp.asarray(~legal))
     plan = model.call_plan(jax.block_until_ready(run(*args)))
-    runtime = xla_runtime.runtime_for(batch, jax.default_backend())
+    runtime = cpu.runtime_for(batch, jax.default_backend())
     alone = [model.network_alone_fn(fns, key, size, nd, nc, runtime) for size, nd, nc in plan]
     walls, nets, steals = model.side_by_side(
         run, args, alone, bundle.params, root.embedding, repeats
@@ -109,7 +104,6 @@ def machinery_row(
         "steal_s_rounds": [round(x, 2) for x in steals],
         "call_plan": plan,
         "xla_runtime": runtime,
-        "tree": ("reused" + (", huge pages" if huge_pages else "")) if reuse_tree else "fresh",
     }
 
 
@@ -118,12 +112,6 @@ def main(argv=None):
     p.add_argument("--batch", type=int, nargs="*", default=[16, 64])
     p.add_argument("--sims", type=int, nargs="*", default=[800])
     p.add_argument("--repeats", type=int, default=5)
-    p.add_argument(
-        "--fresh-tree",
-        action="store_true",
-        help="allocate every tree anew instead of reusing the last one's buffers",
-    )
-    p.add_argument("--no-huge-pages", action="store_true", help="keep a reused tree on 4 KB pages")
     args = p.parse_args(argv)
     for name in ("batch", "sims"):
         bad = [v for v in getattr(args, name) if v < 1]
@@ -139,17 +127,7 @@ def main(argv=None):
     rows = []
     for sims in args.sims:
         for batch in args.batch:
-            rows.append(
-                machinery_row(
-                    bundle,
-                    fns,
-                    batch,
-                    sims,
-                    args.repeats,
-                    not args.fresh_tree,
-                    not args.no_huge_pages,
-                )
-            )
+            rows.append(machinery_row(bundle, fns, batch, sims, args.repeats))
             print(json.dumps(rows[-1]), flush=True)
     return rows
 

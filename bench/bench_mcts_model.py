@@ -10,17 +10,16 @@ depend on the weights) on real chess positions (seeded random games).
   mctx needs), same network and budget, plus the network alone (the recurrent
   calls the search made, on the same batch, every output computed, without a search) and the share of
   time outside the network. Every executable (both searches and the network
-  alone) is compiled for the XLA:CPU runtime ``actors.mcts.xla_runtime`` picks
-  for the search's B, as the agents do; ``--cpu-runtime default|legacy`` forces one.
-  Like the agents, actors.mcts writes each search's tree into the last one's buffers
-  (``actors.mcts.tree_reuse``; ``--fresh-tree`` allocates every tree anew). Each
-  row has every round's seconds and the CPU time the host stole from this VM.
+  alone) is compiled by ``actors.mcts.cpu.BatchJit`` for the XLA:CPU runtime it
+  picks for the search's B, as the agents do; ``--cpu-runtime default|legacy``
+  forces one. Each row has every round's seconds and the CPU time the host stole
+  from this VM.
 * Acting: moves/s of the MCTS agent playing G games at once
   (``actors.batched_acting``) against one game at a time.
 
     python bench/bench_mcts_model.py [--batch 1 16 64] [--sims 100 800] [--skip-mctx]
         [--mctx-max-work 6400] [--acting-games 16] [--acting-sims 50]
-        [--cpu-runtime auto|default|legacy] [--fresh-tree]
+        [--cpu-runtime auto|default|legacy]
 """
 
 from __future__ import annotations
@@ -38,7 +37,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from actors.mcts.top_k_logsumexp import native_status  # noqa: E402
+from actors.mcts.cpu.top_k_logsumexp import native_status  # noqa: E402
 from bench.machine import describe, steal_seconds  # noqa: E402
 
 PRETRAINED = "pretrained/transition_vq_hybrid_cpu_small"
@@ -104,7 +103,7 @@ def network_alone_fn(fns, key, size: int, nd: int, nc: int, runtime: str):
     """Compiled ``(params, root_embedding) -> scalar`` on XLA runtime ``runtime``: ``nd``
     decision then ``nc`` chance calls on ``size`` rows, the work a search's call plan
     asks of the network (every output computed, see :func:`_consume`)."""
-    from actors.mcts import xla_runtime
+    from actors.mcts import cpu
 
     def network_alone(params, state):
         emb = fns.root_embedding(state[:size])
@@ -128,7 +127,7 @@ def network_alone_fn(fns, key, size: int, nd: int, nc: int, runtime: str):
         carry = jax.lax.fori_loop(0, nc, ch, carry)
         return carry[1]
 
-    return xla_runtime.BatchJit(network_alone, batch_of=lambda *_: size, runtime=runtime)
+    return cpu.BatchJit(network_alone, batch_of=lambda *_: size, runtime=runtime)
 
 
 def run_header(source: str) -> dict:
@@ -147,29 +146,24 @@ def search_fn(
     sims: int,
     policy=None,
     runtime: str | None = None,
-    reuse_tree: bool = True,
-    huge_pages: bool = True,
     **extra,
 ):
     """Compiled ``(params, key, prior, value, root state, invalid) -> policy output`` of
     ``policy`` (default ``actors.mcts.stochastic_muzero_policy``; or mctx's) over the
     bundle's stochastic fns ``fns`` with ``sims`` simulations and ``extra`` options, on
-    XLA runtime ``runtime`` (None: ``actors.mcts.xla_runtime``'s choice for B). With
-    ``reuse_tree`` (actors.mcts only) each call writes its tree into the last one's
-    buffers, as the agents do (``actors.mcts.tree_reuse``; ``huge_pages`` as there)."""
+    XLA runtime ``runtime`` (None: ``actors.mcts.cpu.runtime_for``'s choice for B)."""
     from actors import mcts
-    from actors.mcts import tree_reuse, xla_runtime
+    from actors.mcts import cpu
 
     policy = policy or mcts.stochastic_muzero_policy
     ours = policy is mcts.stochastic_muzero_policy
 
-    def run(params, key, prior, value, state, invalid, tree_workspace=None):
+    def run(params, key, prior, value, state, invalid):
         r = mcts.RootFnOutput(prior_logits=prior, value=value, embedding=fns.root_embedding(state))
         if not ours:
             import mctx
 
             r = mctx.RootFnOutput(prior_logits=prior, value=value, embedding=r.embedding)
-        kw = extra if tree_workspace is None else dict(extra, tree_workspace=tree_workspace)
         return policy(
             params,
             key,
@@ -178,15 +172,11 @@ def search_fn(
             chance_recurrent_fn=fns.chance_fn,
             num_simulations=sims,
             invalid_actions=invalid,
-            **kw,
+            **extra,
         )
 
     batch_of = lambda *args: args[5].shape[0]  # noqa: E731
-    if ours and reuse_tree:
-        return tree_reuse.ReusedTreeSearch(
-            run, batch_of=batch_of, runtime=runtime, huge_pages=huge_pages
-        )
-    return xla_runtime.BatchJit(run, batch_of=batch_of, runtime=runtime)
+    return cpu.BatchJit(run, batch_of=batch_of, runtime=runtime)
 
 
 def side_by_side(run, args, alone, params, root_embedding, repeats: int):
@@ -219,12 +209,11 @@ def search_rows(
     with_mctx,
     mctx_max_work,
     runtime=None,
-    reuse_tree=True,
 ):
     from actors import mcts
-    from actors.mcts import xla_runtime
+    from actors.mcts import cpu
 
-    runtime = runtime or xla_runtime.runtime_for(batch, jax.default_backend())
+    runtime = runtime or cpu.runtime_for(batch, jax.default_backend())
 
     _, obs, legal = positions(batch)
     root = bundle.root(obs)
@@ -244,7 +233,7 @@ def search_rows(
             policy = mcts.stochastic_muzero_policy
             extra = {"chance_mode": "neutral", "dirichlet_fraction": 0.0}
 
-        run = search_fn(fns, sims, policy, runtime, reuse_tree, **extra)
+        run = search_fn(fns, sims, policy, runtime, **extra)
 
         args = (bundle.params, key, root.prior_logits, root.value, root.embedding, invalid)
         out = jax.block_until_ready(run(*args))  # compile; the call plan comes from this run
@@ -280,8 +269,6 @@ def search_rows(
                 "chance_calls": n_ch,
                 "chance_outcomes": None if name == "mctx" else top_k,
                 "xla_runtime": runtime,
-                "tree": "reused" if name == "actors.mcts" and reuse_tree else "fresh",
-                "huge_page_mb": round(getattr(run, "huge_page_bytes", 0) / 2**20, 1),
             }
         )
         print(json.dumps(rows[-1]), flush=True)
@@ -335,15 +322,10 @@ def main(argv=None):
     p.add_argument("--acting-plies", type=int, default=40)
     p.add_argument("--skip-acting", action="store_true")
     p.add_argument(
-        "--fresh-tree",
-        action="store_true",
-        help="allocate every actors.mcts tree anew instead of reusing the last one's buffers",
-    )
-    p.add_argument(
         "--cpu-runtime",
         choices=["auto", "default", "legacy"],
         default="auto",
-        help="XLA:CPU runtime of every executable (auto: actors.mcts.xla_runtime's choice)",
+        help="XLA:CPU runtime of every executable (auto: actors.mcts.cpu.runtime_for's choice)",
     )
     args = p.parse_args(argv)
     bundle, source = load_bundle(args.checkpoint)
@@ -360,7 +342,6 @@ def main(argv=None):
                 not args.skip_mctx,
                 args.mctx_max_work,
                 None if args.cpu_runtime == "auto" else args.cpu_runtime,
-                not args.fresh_tree,
             )
     if not args.skip_acting and args.acting_games > 0:
         if not os.path.exists(args.checkpoint):

@@ -24,16 +24,17 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from actors.mcts import expansion  # noqa: E402
-from actors.mcts.top_k_logsumexp import native_status  # noqa: E402
+from actors.mcts.cpu.runtime import with_cpu_primitives  # noqa: E402
+from actors.mcts.cpu.top_k_logsumexp import native_status  # noqa: E402
 from bench.machine import describe  # noqa: E402
 
 RUNTIMES = {"default": {}, "legacy": {"xla_cpu_use_thunk_runtime": False}}
 
 
 def compiled(logits, k: int, native: bool, options: dict):
-    """``slots_from_logits`` compiled with (or without) the C++ kernel."""
+    """``slots_from_logits`` on the CPU layer, compiled with (or without) the C++ kernel."""
     os.environ["VQM_NATIVE_KERNELS"] = "1" if native else "0"
-    fn = jax.jit(lambda x: expansion.slots_from_logits(x, 32, k))
+    fn = jax.jit(with_cpu_primitives(lambda x: expansion.slots_from_logits(x, 32, k)))
     return fn.lower(logits).compile(compiler_options=options or None)
 
 

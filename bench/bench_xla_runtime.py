@@ -4,9 +4,9 @@ Same cpu_small VQHybrid network, positions and budgets as ``bench_mcts_model.py`
 for each B / S the search (``actors.mcts.stochastic_muzero_policy``, neutral, 32
 chance candidates) and the network-alone replay of its calls are compiled twice,
 on the default (thunk) runtime and on the legacy one
-(``actors.mcts.xla_runtime.LEGACY_OPTIONS``), and timed in alternating rounds.
+(``actors.mcts.cpu.runtime.LEGACY_OPTIONS``), and timed in alternating rounds.
 Prints one JSON line per configuration: medians, the legacy speed-up, whether
-both runtimes chose the same actions, and what ``xla_runtime`` picks for that B.
+both runtimes chose the same actions, and what ``actors.mcts.cpu.runtime_for`` picks for that B.
 
     python bench/bench_xla_runtime.py [--runs 1/100 16/100 64/100] [--rounds 3]
 """
@@ -40,7 +40,7 @@ RUNTIMES = ("default", "legacy")
 
 
 def compare(bundle, fns, batch: int, sims: int, rounds: int) -> dict:
-    from actors.mcts import xla_runtime
+    from actors.mcts import cpu
 
     _, obs, legal = positions(batch)
     root = bundle.root(obs)
@@ -71,7 +71,7 @@ def compare(bundle, fns, batch: int, sims: int, rounds: int) -> dict:
         "B": batch,
         "sims": sims,
         "same_actions": bool(np.array_equal(outs["default"].action, outs["legacy"].action)),
-        "picked": xla_runtime.runtime_for(batch, jax.default_backend()),
+        "picked": cpu.runtime_for(batch, jax.default_backend()),
     }
     for runtime, t in times.items():
         search, net = statistics.median(t["search"]), statistics.median(t["net"])

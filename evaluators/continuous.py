@@ -176,9 +176,18 @@ class ContinuousEvaluator:
         self._writer.flush()
 
     def run_once(self) -> list[int]:
+        """Evaluates the pending steps; returns them (a step its learner deleted first,
+        ``keep_checkpoints``, is skipped with a warning)."""
         steps = self.pending()
         for step in steps:
-            self.evaluate_step(step)
+            try:
+                self.evaluate_step(step)
+            except Exception as e:  # loading a deleted folder fails in many ways
+                if os.path.isdir(os.path.join(self.config.checkpoint_dir, str(step))):
+                    raise
+                log.warning(
+                    "checkpoint %d was deleted before it was evaluated (%r); skipped", step, e
+                )
         return steps
 
     def close(self) -> None:

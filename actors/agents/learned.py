@@ -16,9 +16,8 @@ play many games at once.
   ``actors.mcts.muzero_policy`` for the MuZero paths. The final move is the most
   visited action; with ``sample_moves=N`` the agent's first N moves are sampled
   from the actions with N(a) > 0.01 N_max, proportionally to N(a) (the paper's
-  stochastic policy for games between learned agents). Each search writes its
-  tree into the last one's buffers (``actors.mcts.tree_reuse``), so the agent
-  holds one tree between moves (``B x (simulations + 1)`` state embeddings).
+  stochastic policy for games between learned agents). The search is compiled
+  by ``actors.mcts.cpu.compile_search`` (plain ``jax.jit`` off XLA:CPU).
 """
 
 from __future__ import annotations
@@ -34,7 +33,7 @@ import numpy as np
 from actors import mcts
 from actors.agents.base import BaseAgent, SearchLimit
 from actors.agents.model_bundle import DEFAULT_CHANCE_TOP_K, ModelBundle
-from actors.mcts import tree_reuse
+from actors.mcts.cpu import compile_search
 from envs.chess import actions as chess_actions
 from envs.chess import observation as chess_obs
 
@@ -145,7 +144,7 @@ class MCTSAgent(_LearnedAgent):
         self.chance_top_k = chance_top_k or None  # 0 / None: all K ** M joint codes
         fns = b.stochastic_fns(self.chance_top_k) if b.stochastic else None
 
-        def search(params, key, root, invalid, tree_workspace):
+        def search(params, key, root, invalid):
             if b.stochastic:
                 root = root.replace(embedding=fns.root_embedding(root.embedding))
                 return mcts.stochastic_muzero_policy(
@@ -163,7 +162,6 @@ class MCTSAgent(_LearnedAgent):
                     # VQPure's code-repeat rule (10 steps) lives in the bundle's
                     # functions: the search's own rule compares slot indices.
                     pure_code_repeat_terminal=None,
-                    tree_workspace=tree_workspace,
                 )
             return mcts.muzero_policy(
                 params,
@@ -176,21 +174,17 @@ class MCTSAgent(_LearnedAgent):
                 dirichlet_fraction=0.0,
                 top_k=top_k,
                 root_slots=root_slots,
-                tree_workspace=tree_workspace,
             )
 
-        # One executable per padded batch size, on the XLA:CPU runtime that is
-        # faster for it (actors.mcts.xla_runtime); each search writes its tree into
-        # the last one's buffers (actors.mcts.tree_reuse).
-        self._search = tree_reuse.ReusedTreeSearch(search, batch_of=lambda *args: args[-1].shape[0])
+        # One executable per padded batch size.
+        self._search = compile_search(search, batch_of=lambda *args: args[-1].shape[0])
 
     def new_game(self) -> None:
         self._moves_played = 0
 
     def search(self, boards: Sequence[chess.Board]):
         """The PolicyOutput of one batched search over ``boards`` (rows beyond
-        ``len(boards)`` are padding up to ``bucket_size``). Its ``search_tree`` is
-        valid until this agent's next search, which reuses its buffers."""
+        ``len(boards)`` are padding up to ``bucket_size``)."""
         obs, legal = _encode(boards)
         root = self.bundle.root(obs)
         self._key, key = jax.random.split(self._key)

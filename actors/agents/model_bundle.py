@@ -34,7 +34,7 @@ from actors.mcts import (
     DecisionRecurrentFnOutput,
     RecurrentFnOutput,
     RootFnOutput,
-    control_flow,
+    primitives,
 )
 from networks.chess_state import NUM_ACTIONS
 from networks.planning_model import PlanningModel
@@ -258,7 +258,7 @@ class StochasticFns:
             at_root = emb["at_root"]
             cached = (state, emb["logits"], emb.get("codes"), emb["value"])
 
-            def from_root():
+            def from_root(_):
                 after, out = advance(params, "action_step", state, action)
                 logits, codes = self._candidates(out["code_logits"])
                 fresh = (after, logits, codes, out["value"])
@@ -269,8 +269,8 @@ class StochasticFns:
                 return jax.tree_util.tree_map(pick, fresh, cached)
 
             # action_step only runs when some row of this call is at the root.
-            after, logits, codes, value = control_flow.cond_by_rows(
-                at_root.shape[0], jnp.any(at_root), from_root, cached
+            after, logits, codes, value = primitives.cond_update(
+                jnp.any(at_root), from_root, cached
             )
             value = jnp.where(emb["done"], 0.0, value).astype(value.dtype)
             new = dict(

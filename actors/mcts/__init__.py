@@ -1,7 +1,9 @@
 """Batched stochastic MCTS over actions and VQ codes (VQM, Ozair et al. 2021) in JAX.
 
 Public API mirrors mctx: :func:`stochastic_muzero_policy`, :func:`muzero_policy`
-and the model-output dataclasses, plus compact-tree utilities.
+and the model-output dataclasses, plus compact-tree utilities. The core is plain
+jax; :func:`actors.mcts.cpu.compile_search` compiles a search with the XLA:CPU
+speed layer (``jax.jit`` on other backends).
 """
 
 from actors.mcts.base import (

@@ -6,7 +6,7 @@ network value, and the reward / discount of the edge that leads to it.
 
 Each recurrent function is called at most once per simulation, on the whole
 batch, and only when at least one root in the batch needs it
-(:func:`actors.mcts.control_flow.update_if`): with ``B = 1`` every simulation costs
+(:func:`actors.mcts.primitives.cond_update`): with ``B = 1`` every simulation costs
 exactly one network call, where mctx always evaluates both functions.
 """
 
@@ -18,7 +18,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from actors.mcts import control_flow, top_k_logsumexp
+from actors.mcts import primitives
 
 
 @chex.dataclass(frozen=True)
@@ -42,7 +42,7 @@ def slots_from_logits(logits, num_slots: int, top_k: int):
       num_slots: ``W >= min(top_k, M)``, the slot width of the tree.
       top_k: keep only the ``top_k`` highest-logit entries (if ``top_k < M``);
         their prior is the softmax over all ``M`` entries (not renormalised), both
-        from one :func:`actors.mcts.top_k_logsumexp.top_k_logsumexp`.
+        from one :func:`actors.mcts.primitives.top_k_logsumexp`.
 
     Returns:
       ``(prior [B, W], action [B, W] int32)``; unused slots have prior 0 and
@@ -52,7 +52,7 @@ def slots_from_logits(logits, num_slots: int, top_k: int):
     """
     batch, m = logits.shape
     if top_k < m:
-        top_logits, action, lse = top_k_logsumexp.top_k_logsumexp(logits, top_k)
+        top_logits, action, lse = primitives.top_k_logsumexp(logits, top_k)
         prior = jnp.exp(top_logits - lse[:, None])
     else:
         prior = jax.nn.softmax(logits, axis=-1)
@@ -138,7 +138,7 @@ def expand(needed, fn, params, key, action, parent, source, out_rows, num_bucket
         needs it. With ``k > 1`` the needing roots are gathered into the smallest
         sub-batch of size ``ceil(i * B / k)`` that holds them, so the network
         cost follows the number of roots that need the call (each size is
-        compiled once; :func:`actors.mcts.control_flow.switch_update` picks one
+        compiled once; :func:`actors.mcts.primitives.switch_update` picks one
         at run time).
 
     Returns:
@@ -159,7 +159,7 @@ def expand(needed, fn, params, key, action, parent, source, out_rows, num_bucket
 
     def _call(rows, size, carry, params, key, action, parent, needed, source, position):
         """``fn`` on roots ``rows`` (``[size]``); outputs back to ``[B]`` rows by gathering at
-        ``position`` (a per-row scatter into ``out_rows`` measured no faster on XLA:CPU)."""
+        ``position``."""
         inputs = jax.tree_util.tree_map(lambda x: x[rows, parent[rows]], source)
         out = fn(params, key, action[rows], inputs)
         if position is not None:
@@ -178,9 +178,7 @@ def expand(needed, fn, params, key, action, parent, source, out_rows, num_bucket
     if len(sizes) == 1:
         every = jnp.arange(batch)
         run = lambda c, *ops: _call(every, batch, c, *ops, None)  # noqa: E731
-        out, out_rows = control_flow.update_if(
-            batch, jnp.any(needed), run, (fields, out_rows), operands
-        )
+        out, out_rows = primitives.cond_update(jnp.any(needed), run, (fields, out_rows), operands)
         return out, jnp.any(needed).astype(jnp.int32), out_rows
     count = jnp.sum(needed.astype(jnp.int32))
     # A stable partition, roots that need the call first: ``position[b]`` is root
@@ -205,7 +203,7 @@ def expand(needed, fn, params, key, action, parent, source, out_rows, num_bucket
         return carry
 
     branch = jnp.where(count == 0, 0, 1 + jnp.searchsorted(jnp.asarray(sizes), count))
-    out, out_rows = control_flow.switch_update(
+    out, out_rows = primitives.switch_update(
         branch,
         [_nothing] + [_sub_batch(m) for m in sizes],
         (fields, out_rows),

@@ -75,9 +75,8 @@ def _sample_action(rng_key, visit_probs, temperature):
     logits = jnp.log(jnp.maximum(visit_probs, jnp.finfo(visit_probs.dtype).tiny))
     logits = logits - jnp.max(logits, axis=-1, keepdims=True)
     logits = logits / jnp.maximum(jnp.finfo(logits.dtype).tiny, temperature)
-    # jax.random.categorical(rng_key, logits) draw for draw; its jnp.argmax is a
-    # variadic reduction that XLA:CPU runs unvectorised (B = 64, A = 4672: 16 ms
-    # against 8 ms per search), so the argmax is selection.masked_argmax's.
+    # jax.random.categorical(rng_key, logits) draw for draw, with
+    # selection.masked_argmax for its jnp.argmax.
     noise = jax.random.gumbel(rng_key, logits.shape, logits.dtype)
     return selection.masked_argmax(logits + noise)
 
@@ -127,7 +126,6 @@ def stochastic_muzero_policy(
     root_slots: int = 256,
     pure_code_repeat_terminal: int | None = None,
     num_expansion_buckets: int | None = None,
-    tree_workspace: tree_lib.Tree | None = None,
 ) -> base.PolicyOutput:
     """Stochastic MuZero / VQM search over actions (decision nodes) and codes (chance nodes).
 
@@ -160,12 +158,6 @@ def stochastic_muzero_policy(
         sub-batch of size ``ceil(i * B / k)`` holding the roots that need it
         (``k`` buckets; 1 = whole batch; None = 4 if ``B >= 16`` else 1). Same
         results, less network work per simulation, ``k`` compiled copies.
-      tree_workspace: the ``search_tree`` of an earlier search with the same
-        batch size, ``num_simulations`` and embedding structures, whose embedding
-        buffers this search reuses (same results as a fresh tree). Donate it
-        (``jax.jit(..., donate_argnames=...)``) so that XLA writes into it in
-        place instead of allocating, zero-filling and faulting in a new tree
-        every search; the donated tree is invalid afterwards. None allocates.
 
     Returns:
       :class:`actors.mcts.base.PolicyOutput`; ``action_weights``,
@@ -204,7 +196,6 @@ def stochastic_muzero_policy(
         num_simulations,
         num_slots,
         config,
-        tree_workspace,
     )
     buckets = default_num_buckets(batch, num_expansion_buckets)
     model = {
@@ -242,7 +233,6 @@ def muzero_policy(
     top_k: int = 16,
     root_slots: int = 256,
     num_expansion_buckets: int | None = None,
-    tree_workspace: tree_lib.Tree | None = None,
 ) -> base.PolicyOutput:
     """MuZero search (every node a decision node), mirroring ``mctx.muzero_policy``.
 
@@ -274,9 +264,7 @@ def muzero_policy(
     rng_key, noise_key, search_key = jax.random.split(rng_key, 3)
     prior = _root_prior(noise_key, root.prior_logits, invalid, dirichlet_fraction, dirichlet_alpha)
     k = min(top_k, num_actions)
-    tree = tree_lib.init_tree(
-        root, prior, invalid, None, num_simulations, k, config, tree_workspace
-    )
+    tree = tree_lib.init_tree(root, prior, invalid, None, num_simulations, k, config)
     model = {
         "num_buckets": buckets,
         "decision": functools.partial(

@@ -86,10 +86,8 @@ def traverse(tree: tree_lib.Tree, config: base.SearchConfig, max_depth: int):
         depth = depth + 1
         return node, slot, child, action, depth, active & _continues(tree, child, depth), tree
 
-    # The tree rides in the loop state, the caller continues from the loop's
-    # copy, and the loop itself reads the selected slot's action: XLA:CPU then
-    # updates the [B, N, W] arrays in place after the loop instead of copying
-    # them every simulation.
+    # The tree rides in the loop state and the caller continues from the loop's
+    # copy, so XLA can update the [B, N, W] arrays in place after the loop.
     depth = jnp.array(1, jnp.int32)
     state = (root, slot, child, action, depth, _continues(tree, child, depth), tree)
     node, slot, child, action, depth, _, tree = jax.lax.while_loop(cond_fn, body_fn, state)
@@ -98,8 +96,7 @@ def traverse(tree: tree_lib.Tree, config: base.SearchConfig, max_depth: int):
 
 def _one_hot(index, size: int):
     """``[B, size]`` bool, True at ``index[b]``: the mask of a per-root write into the
-    ``[B, R]`` root slots (as cheap as a scatter at these sizes on XLA:CPU; the
-    ``[B, N]`` node arrays use :func:`_set_where`)."""
+    ``[B, R]`` root slots (the ``[B, N]`` node arrays use :func:`_set_where`)."""
     return jnp.arange(size, dtype=index.dtype)[None, :] == index[:, None]
 
 
@@ -108,9 +105,8 @@ def _set_where(x, index, value, where):
     ``(node,)``) or ``[B, N, W]`` (``index`` ``(node, slot)``), each index ``[B]``.
 
     A flat scatter of at most ``B`` elements (rows where ``where`` is False go out of
-    bounds and are dropped). A masked select would rewrite all ``B N`` (or ``B N W``)
-    entries: at B = 64, N = 801 the backup's per-level writes cost 0.07 against 0.38 ms
-    for 20 levels, and a ``[B, N, W = 32]`` write ~20 us against ~450-800 us.
+    bounds and are dropped), where a masked select would rewrite all ``B N`` (or
+    ``B N W``) entries (BENCHMARKS.md, "MCTS search").
     """
     flat = jnp.arange(x.shape[0])
     for i, dim in zip(index, x.shape[1:], strict=True):

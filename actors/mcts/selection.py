@@ -78,10 +78,9 @@ def masked_argmax(score):
     """``argmax`` over the last axis as int32 (lowest index wins ties; all ``-inf``
     gives 0).
 
-    Written as a max and a min over indices: XLA:CPU runs ``jnp.argmax``'s
-    variadic (value, index) reduction unvectorised, about 5x slower at
-    ``[64, 32]`` and ``[64, 256]``. Scores must not be NaN (a NaN row gives the
-    last slot, where ``jnp.argmax`` would give the NaN's).
+    Written as a max and a min over indices, two plain reductions instead of
+    ``jnp.argmax``'s variadic (value, index) one (BENCHMARKS.md). Scores must not be
+    NaN (a NaN row gives the last slot, where ``jnp.argmax`` would give the NaN's).
     """
     width = score.shape[-1]
     best = jnp.max(score, axis=-1, keepdims=True)

@@ -116,9 +116,7 @@ def to_action_space(root_action, slot_values, num_actions: int):
     """Root-slot values back to the full action space: ``out[b, root_action[b, r]] =
     slot_values[b, r]``, zero for actions without a slot.
 
-    A scatter: on both XLA:CPU runtimes it beats the inverse map by sort and binary
-    search it replaced (B = 64, R = 256, A = 4672: 1.3 ms against 28 ms on the
-    older runtime, 6.7 against 22 ms on the default one; ``BENCHMARKS.md``).
+    One scatter (faster than an inverse map by sort and binary search; BENCHMARKS.md).
 
     Args:
       root_action: ``[B, R]`` int32, distinct actions per row (``compact_root``).
@@ -176,10 +174,8 @@ def init_tree(
     num_simulations: int,
     num_slots: int,
     config: base.SearchConfig,
-    workspace: Tree | None = None,
 ) -> Tree:
-    """Allocates the tree (or takes over ``workspace``'s embedding buffers) and fills
-    in the root.
+    """Allocates the tree and fills in the root.
 
     Args:
       root: root output; ``root.embedding`` is ``[B, ...]``.
@@ -190,14 +186,6 @@ def init_tree(
       num_simulations: number of simulations (``N - 1``).
       num_slots: ``W``, child slots per non-root node.
       config: search settings.
-      workspace: a finished search's tree of the same shapes (see
-        :func:`check_workspace`), or None. Its embedding buffers are used as they
-        are, without clearing: a search reads only the rows of nodes it has
-        created, each written when its node is (the root's here), so stale rows
-        are never read and the results are those of a fresh tree. Donated to the
-        caller's ``jit``, this saves mapping, zero-filling and faulting in the
-        buffers every search (840 MB at B = 64, 800 simulations, 8x8x64 f32
-        states).
     """
     batch = root.value.shape[0]
     n = num_simulations + 1
@@ -207,21 +195,11 @@ def init_tree(
     def _nodes(x):
         return jnp.zeros((batch, n) + tuple(x.shape[1:]), x.dtype)
 
-    def _buffers():
-        after = afterstate_embedding_spec
-        return (
-            jax.tree_util.tree_map(_nodes, root.embedding),
-            None if after is None else jax.tree_util.tree_map(_nodes, after),
-        )
-
-    if workspace is None:
-        embeddings, after = _buffers()
-    else:
-        check_workspace(workspace, jax.eval_shape(_buffers))
-        embeddings, after = workspace.embeddings, workspace.afterstate_embeddings
     embeddings = jax.tree_util.tree_map(
-        lambda buf, x: buf.at[:, ROOT_INDEX].set(x), embeddings, root.embedding
+        lambda x: _nodes(x).at[:, ROOT_INDEX].set(x), root.embedding
     )
+    after = afterstate_embedding_spec
+    after = None if after is None else jax.tree_util.tree_map(_nodes, after)
 
     zeros_f = jnp.zeros((batch, n), dtype)
     return Tree(
@@ -249,26 +227,6 @@ def init_tree(
         min_value=jnp.full((batch,), jnp.inf, dtype),
         max_value=jnp.full((batch,), -jnp.inf, dtype),
     )
-
-
-def check_workspace(workspace, expected) -> None:
-    """Raises ``ValueError`` naming ``tree_workspace`` unless ``workspace`` is a
-    :class:`Tree` whose ``(embeddings, afterstate_embeddings)`` match ``expected``
-    (ShapeDtypeStructs: ``[B, N, ...]`` for this search's batch, simulations and
-    embedding structures)."""
-    if not isinstance(workspace, Tree):
-        raise ValueError(
-            f"tree_workspace must be the search_tree of an earlier search, got "
-            f"{type(workspace).__name__}"
-        )
-    got = (workspace.embeddings, workspace.afterstate_embeddings)
-    if not same_structure(got, expected):
-        shapes = lambda t: jax.tree_util.tree_map(lambda x: (tuple(x.shape), str(x.dtype)), t)  # noqa: E731
-        raise ValueError(
-            "tree_workspace does not fit this search (same batch, num_simulations and "
-            f"embedding structures needed): its (embeddings, afterstate_embeddings) are "
-            f"{shapes(got)}, this search needs {shapes(expected)}"
-        )
 
 
 def nbytes(tree_like) -> int:

@@ -13,7 +13,9 @@ can be measured.
 Each kill is one record (times in seconds since the killer started):
 ``{"index", "node", "kind", "pid", "at_s", "learners": {name: step reached},
 "checkpoints": {name: latest checkpoint step}, "learners_stepping": whether
-they stepped in the last 2 s, "back_s": node running again, ...}``; a learner's adds ``resumed_from`` and ``lost_steps``; a replay
+they stepped in the last 2 s, "back_s": node running again, ...}``; a learner's adds ``resumed_from``, ``lost_steps`` and
+``allowed_lost_steps`` (its checkpoint interval, plus the steps since a save
+that was still being written, ``saving``, and was lost with the kill); a replay
 server's ``restored_s`` (its table restored and published), ``restore_s``
 (Reverb loading the checkpoint) and ``client_timeout_s``; both add
 ``learners_resumed_s`` (the learners step again, ``progress.Monitor``) and
@@ -174,6 +176,7 @@ class Killer:
         stepping = self._stepping()
         if kind == "evaluator":
             self.snapshots.setdefault(name, set()).update(observer.finished(kwargs))
+        saving = observer.saving(kwargs) if kind == "learner" and observer.saving else None
         pid = self._pid(name)
         if pid is None or not alive(pid):
             return
@@ -195,6 +198,11 @@ class Killer:
             resumed = observer.checkpoint(kwargs) or 0  # what a restart restores
             record["resumed_from"] = resumed
             record["lost_steps"] = max(0, (steps[name] or 0) - resumed)
+            allowed = observer.interval(kwargs)
+            if saving is not None and saving > resumed:  # the kill lost a save in flight
+                record["saving"] = saving
+                allowed += max(0, (steps[name] or 0) - saving)
+            record["allowed_lost_steps"] = allowed
         self.records.append(record)
         back = self._wait(  # (a job that finished just before its kill stays down)
             lambda: (

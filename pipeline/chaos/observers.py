@@ -8,7 +8,9 @@ take the node's kwargs:
 * learner: ``progress`` (latest step reached, or None), ``checkpoint`` (latest
   complete checkpoint step, or None), ``target`` (steps the stage trains to),
   ``interval`` (steps between checkpoints), ``restores`` (loads the final
-  checkpoint, returns its step; raises when it does not load);
+  checkpoint, returns its step; raises when it does not load), optionally
+  ``saving`` (the step of a checkpoint still being written, or None: a kill
+  loses it, so that kill may lose the steps since the one before);
 * evaluator: ``finished`` (ids of the finished games, in file order; an id
   twice is a game played twice);
 * replay: ``client_timeout_s`` (seconds its clients wait on a lost server
@@ -44,6 +46,7 @@ class Observer:
     target: Callable[[Kwargs], int] | None = None
     interval: Callable[[Kwargs], int] | None = None
     restores: Callable[[Kwargs], int] | None = None
+    saving: Callable[[Kwargs], int | None] | None = None
     finished: Callable[[Kwargs], list[str]] | None = None
     client_timeout_s: Callable[[Kwargs], float] | None = None
 
@@ -100,6 +103,14 @@ def orbax_steps(directory: str) -> list[int]:
     return sorted(int(d) for d in os.listdir(directory) if d.isdigit())
 
 
+def orbax_saving(directory: str) -> int | None:
+    """The largest step Orbax is still writing (a ``STEP.orbax-checkpoint-tmp-*`` folder)."""
+    if not os.path.isdir(directory):
+        return None
+    steps = [d.partition(".orbax-checkpoint-tmp-") for d in os.listdir(directory)]
+    return max((int(head) for head, sep, _ in steps if sep and head.isdigit()), default=None)
+
+
 def restore_orbax(directory: str) -> int:
     """Restores the latest checkpoint of ``directory`` as saved; returns its step."""
     import orbax.checkpoint as ocp
@@ -148,6 +159,7 @@ def _learner(target: str) -> Observer:
         target=target_steps,
         interval=lambda kw: int(_learner_config(target, kw).checkpoint_every),
         restores=lambda kw: restore_orbax(os.path.join(kw["workdir"], "checkpoints")),
+        saving=lambda kw: orbax_saving(os.path.join(kw["workdir"], "checkpoints")),
     )
 
 

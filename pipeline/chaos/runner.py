@@ -8,8 +8,10 @@ use them up), runs the program with the local or Ray launcher while the
   ``kills`` kills were made (every node kind at least once when ``kills`` is at
   least the number of kinds);
 * each learner ended at its target step, its final checkpoint restores, and no
-  kill lost more learner steps than its checkpoint interval (steps reached at
-  the kill minus the checkpoint the restart resumed from);
+  kill lost more learner steps (steps reached at the kill minus the checkpoint
+  the restart resumed from) than its checkpoint interval, plus, when the kill
+  came while a checkpoint was being written (Orbax saves in the background),
+  the steps since that checkpoint's step;
 * each evaluator lost no game that was finished before one of its kills, and
   played none twice;
 * after each replay-server kill made while the learners stepped, they stepped
@@ -156,13 +158,17 @@ def summarize(program, launcher, seed, kills, nodes, killer, status, error) -> d
         except Exception as e:  # noqa: BLE001 - reported
             entry["restored_step"] = None
             entry["restore_error"] = repr(e)
-        lost = [r["lost_steps"] for r in records if r["node"] == name and "lost_steps" in r]
-        entry["kills"] = len(lost)
-        entry["lost_steps_max"] = max(lost, default=0)
+        kills_of = [r for r in records if r["node"] == name and "lost_steps" in r]
+        entry["kills"] = len(kills_of)
+        entry["lost_steps_max"] = max((r["lost_steps"] for r in kills_of), default=0)
+        entry["kills_losing_a_save_in_flight"] = sum("saving" in r for r in kills_of)
+        entry["lost_beyond_allowed"] = [
+            r["index"] for r in kills_of if r["lost_steps"] > r["allowed_lost_steps"]
+        ]
         entry["ok"] = (
             entry["final_step"] == target
             and entry["restored_step"] == target
-            and entry["lost_steps_max"] <= interval
+            and not entry["lost_beyond_allowed"]
         )
         if not entry["ok"]:
             failures.append(f"learner {name}: {entry}")

@@ -20,7 +20,8 @@ stop flag; each node turns it into a SIGTERM to its own process, which it takes
 as a request to stop (learners save a checkpoint, also while they wait for a
 batch); nodes still running after ``stop_timeout_s`` are killed. A node that
 gets SIGTERM from outside the program stops the same way and then exits, so
-Ray restarts it like a crashed one.
+Ray restarts it like a crashed one; so does a node that raises (its error is
+logged and published as ``error.NODE``; the launcher's error names the last).
 """
 
 from __future__ import annotations
@@ -107,8 +108,11 @@ class NodeActor:
             try:
                 self.spec.resolve()(ctx, **dict(self.spec.kwargs))
             except BaseException as e:
-                if not terminated():
-                    raise
+                if not terminated():  # a crash, as on the local launcher: Ray restarts it
+                    logging.exception("%s failed", self.spec.name)
+                    self.registry.publish(f"error.{self.spec.name}", repr(e))
+                    logging.shutdown()
+                    os._exit(1)
                 logging.warning("%s stopped by SIGTERM: %r", self.spec.name, e)
             finally:
                 forwarding.set()
@@ -198,8 +202,11 @@ class RayLauncher:
                         try:
                             ray.get(ref)
                         except Exception as e:  # noqa: BLE001 - reported below
-                            failures[name] = repr(e)
-                            raise RuntimeError(f"node {name} failed after its restarts: {e}") from e
+                            last = ray.get(self.registry.get.remote(f"error.{name}"))
+                            failures[name] = last or repr(e)
+                            raise RuntimeError(
+                                f"node {name} failed after its restarts: {last or e}"
+                            ) from e
                         self.done.add(name)
             jobs = {s.name for s in order if s.role == JOB}
             if jobs <= self.done:

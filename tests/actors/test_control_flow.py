@@ -1,12 +1,12 @@
-"""run_if / update_if / switch_update: lax.cond / lax.switch semantics, and only the selected
-branch runs."""
+"""run_if / update_if / switch_update (actors.mcts.cpu.control_flow): lax.cond / lax.switch
+semantics, and only the selected branch runs."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from actors.mcts import control_flow
+from actors.mcts.cpu import control_flow
 
 
 def _counted(calls, name, value):
@@ -49,20 +49,20 @@ def test_run_if_under_vmap_selects_per_row():
 
 @pytest.mark.parametrize("rows", [1, 64])
 @pytest.mark.parametrize("pred", [True, False])
-def test_cond_by_rows_matches_cond_on_both_paths(rows, pred):
-    x = jnp.arange(3.0)
-    got = jax.jit(lambda p: control_flow.cond_by_rows(rows, p, lambda v: v * 2.0, -x, (x,)))(pred)
-    np.testing.assert_array_equal(got, x * 2.0 if pred else -x)
-
-
-@pytest.mark.parametrize("rows", [1, 64])
-@pytest.mark.parametrize("pred", [True, False])
 def test_update_if_updates_the_carry_only_when_asked(rows, pred):
     buf = jnp.zeros((4, 3))
     fn = lambda c, v: (c[0].at[1].set(v), c[1] + 1)  # noqa: E731
-    got = jax.jit(lambda p: control_flow.update_if(rows, p, fn, (buf, 0), (jnp.ones(3),)))(pred)
+    update = lambda p: control_flow.update_if(p, fn, (buf, 0), (jnp.ones(3),), rows=rows)  # noqa: E731
+    got = jax.jit(update)(pred)
     want = (buf.at[1].set(1.0), 1) if pred else (buf, 0)
     jax.tree_util.tree_map(np.testing.assert_array_equal, got, want)
+    hlo = jax.jit(update).lower(pred).as_text()
+    assert ("stablehlo.case" in hlo) == (rows <= control_flow.SMALL_BATCH)
+
+
+def test_update_if_reads_the_rows_from_the_carry():
+    assert control_flow.rows_of((jnp.float32(1.0), {"a": jnp.zeros((5, 2))})) == 5
+    assert control_flow.rows_of((jnp.float32(1.0), None)) == 1
 
 
 @pytest.mark.parametrize("index", [-1, 0, 1, 2, 5])

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import chess
-import jax
 import numpy as np
 import pytest
 
@@ -56,21 +55,19 @@ def test_vq_mcts_agent_plays_and_reports_visits(hybrid_ckpt, mode):
     assert rec.pgn.headers["Termination"] in ("ply_cap", "checkmate", "stalemate")
 
 
-def test_mcts_agent_reuses_its_last_tree_with_unchanged_results(hybrid_ckpt):
-    """The second search writes into the first one's tree (same padded batch size); an
-    agent whose first search had another batch size starts that search on a fresh tree.
-    Both second searches use the same key, so they must agree exactly. (MuZero agents
-    share the code path; ``muzero_policy``'s workspace is tested on a toy game.)"""
+def test_mcts_agent_search_does_not_depend_on_earlier_searches(hybrid_ckpt):
+    """Two agents with the same seed whose earlier searches had other batch sizes give
+    the same second search, and the first search's tree stays readable after it."""
     spec = f"vq_hybrid,checkpoint={hybrid_ckpt},simulations=8,seed=5"
     opened = chess.Board()
     opened.push_san("e4")
-    reusing, fresh = make_agent(spec), make_agent(spec)
-    first = reusing.search([chess.Board()])
-    fresh.search([chess.Board(), opened, chess.Board()])  # padded to 4 roots
-    second = reusing.search([opened])
-    embeddings = jax.tree_util.tree_leaves(first.search_tree.embeddings)
-    assert all(x.is_deleted() for x in embeddings)  # donated to the second search
-    want = fresh.search([opened])
+    one, other = make_agent(spec), make_agent(spec)
+    first = one.search([chess.Board()])
+    visits = np.asarray(first.search_tree.node_visits).copy()
+    other.search([chess.Board(), opened, chess.Board()])  # padded to 4 roots
+    second = one.search([opened])
+    np.testing.assert_array_equal(np.asarray(first.search_tree.node_visits), visits)
+    want = other.search([opened])
     np.testing.assert_array_equal(second.visit_counts, want.visit_counts)
     np.testing.assert_array_equal(second.qvalues, want.qvalues)
 

@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from actors import mcts
-from actors.mcts import toy_models
 from actors.mcts import tree as tree_lib
+from tests.actors import toy_models
 
 
 def test_masking_never_selects_an_illegal_root_action():

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from actors.mcts import expansion, policies, search, selection
+from actors.mcts.cpu import runtime as cpu_runtime
 
 
 def test_link_children_writes_one_entry_per_linked_root():
@@ -31,14 +32,17 @@ def test_masked_argmax_matches_numpy_with_ties_and_minus_inf():
     assert got.dtype == np.int32
 
 
-@pytest.mark.parametrize("native", ["1", "0"])
-def test_top_k_prior_equals_softmax_over_all_entries(native, monkeypatch):
-    monkeypatch.setenv("VQM_NATIVE_KERNELS", native)
+@pytest.mark.parametrize("path", ["plain", "cpu-xla", "cpu-native"])
+def test_top_k_prior_equals_softmax_over_all_entries(path, monkeypatch):
+    monkeypatch.setenv("VQM_NATIVE_KERNELS", "0" if path == "cpu-xla" else "1")
     rng = np.random.default_rng(0)
     logits = (3 * rng.normal(size=(5, 300))).astype(np.float32)
     logits[1, 7:] = -np.inf  # fewer finite entries than slots
     logits[2] = 0.5  # all tied
-    prior, action = jax.jit(lambda x: expansion.slots_from_logits(x, 20, 16))(logits)
+    slots = lambda x: expansion.slots_from_logits(x, 20, 16)  # noqa: E731
+    if path != "plain":  # the CPU layer's top_k_logsumexp (C++ kernel, or its XLA ops)
+        slots = cpu_runtime.with_cpu_primitives(slots)
+    prior, action = jax.jit(slots)(logits)
 
     @jax.jit
     def reference(x):  # the softmax over all entries, at the top-k entries
@@ -46,9 +50,9 @@ def test_top_k_prior_equals_softmax_over_all_entries(native, monkeypatch):
         return top, index, jnp.exp(top - jax.nn.logsumexp(x, axis=-1, keepdims=True))
 
     top, index, want = reference(logits)
-    if native == "0":  # the XLA path: bit for bit
+    if path == "plain":  # jax.lax.top_k and jax.nn.logsumexp: bit for bit
         np.testing.assert_array_equal(np.asarray(prior)[:, :16], np.asarray(want))
-    else:  # the C++ kernel's exponentials and sum: to rounding
+    else:  # the CPU layer's exponentials and sum: to rounding
         np.testing.assert_allclose(np.asarray(prior)[:, :16], np.asarray(want), rtol=1e-5)
     np.testing.assert_array_equal(np.asarray(prior)[:, 16:], 0.0)
     want_action = np.where(np.isneginf(np.asarray(top)), -1, np.asarray(index))
@@ -60,14 +64,10 @@ def test_top_k_prior_equals_softmax_over_all_entries(native, monkeypatch):
 def test_top_k_slots_on_the_xla_path_compile_to_the_topk_kernel_not_a_sort(monkeypatch):
     # XLA:CPU keeps top_k as its TopK kernel only while both outputs are used
     # whole; a slice of the values (e.g. top[:, :1] as the row maximum) leaves a
-    # full sort of every row, ~30x slower.
+    # full sort of every row.
     monkeypatch.setenv("VQM_NATIVE_KERNELS", "0")
-    hlo = (
-        jax.jit(lambda x: expansion.slots_from_logits(x, 32, 16))
-        .lower(jnp.zeros((8, 4672)))
-        .compile()
-        .as_text()
-    )
+    slots = cpu_runtime.with_cpu_primitives(lambda x: expansion.slots_from_logits(x, 32, 16))
+    hlo = jax.jit(slots).lower(jnp.zeros((8, 4672))).compile().as_text()
     assert 'custom_call_target="TopK"' in hlo
     assert " sort(" not in hlo
 

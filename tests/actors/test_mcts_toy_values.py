@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from actors import mcts
-from actors.mcts import toy_models
+from tests.actors import toy_models
 
 P = np.array([[0.2, 0.4, 0.4], [0.5, 0.25, 0.25], [0.45, 0.45, 0.1]])
 V = np.array([[1.0, -1.0, -1.0], [0.0, 0.6, 0.6], [0.7, 0.7, -0.2]])

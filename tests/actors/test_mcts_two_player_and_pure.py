@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from actors import mcts
-from actors.mcts import toy_models
+from tests.actors import toy_models
 
 # Root player's payoff of (own move a, opponent reply b). Hand-computed minimax:
 # min over b per row = (-1, 0.2, -1)  ->  best move a = 1, value 0.2.

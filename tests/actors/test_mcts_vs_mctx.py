@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from actors import mcts
-from actors.mcts import toy_models
+from tests.actors import toy_models
 
 QTRANSFORMS = {
     "parent_and_siblings": mctx.qtransform_by_parent_and_siblings,

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from actors.mcts import native_build, top_k_logsumexp
+from actors.mcts.cpu import native_build, top_k_logsumexp
 
 needs_native = pytest.mark.skipif(
     jax.default_backend() != "cpu" or native_build.compiler() is None,

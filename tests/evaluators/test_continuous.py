@@ -76,6 +76,25 @@ def test_evaluates_each_checkpoint_once_and_writes_summaries(tmp_path):
         assert sum(float(tf.make_ndarray(r.tensor_proto)) for r in rates) == pytest.approx(1.0)
 
 
+def test_a_checkpoint_deleted_before_its_evaluation_is_skipped(tmp_path, monkeypatch):
+    ckpt = fake_run(tmp_path)
+    config = ContinuousEvalConfig(
+        checkpoint_dir=str(ckpt),
+        logdir=str(tmp_path / "eval"),
+        agent_template="imitation,checkpoint={checkpoint}",
+        opponents=("random",),
+        games_per_opponent=1,
+        max_plies=4,
+    )
+    evaluator = ContinuousEvaluator(config)
+    monkeypatch.setattr(evaluator, "pending", lambda: [150])  # listed, then deleted
+    assert evaluator.run_once() == [150] and evaluator.evaluated == []
+    monkeypatch.setattr(evaluator, "pending", lambda: [100])  # there, but no checkpoint
+    with pytest.raises(Exception):  # noqa: B017 - whatever loading a bad folder raises
+        evaluator.run_once()
+    evaluator.close()
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

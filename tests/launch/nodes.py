@@ -244,3 +244,10 @@ def forgetful_game_service(ctx, out: str, game_s: float = 0.1) -> None:
 
 
 CHAOS_OBSERVERS["forgetful_game_service"] = CHAOS_OBSERVERS["game_service"]
+
+
+def fails_once(ctx, out: str) -> None:
+    """Raises on its first attempt; a restarted one finishes."""
+    _append(out, {"event": "start", "attempt": ctx.attempt, "pid": os.getpid()})
+    if not ctx.attempt:
+        raise RuntimeError("the first attempt fails")

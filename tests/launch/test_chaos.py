@@ -123,3 +123,12 @@ def test_chaos_ray_kills_every_kind_and_the_stage_survives(tmp_path):
     finally:
         ray.shutdown()
     check_survived(summary, tmp_path, steps, kills)
+
+
+def test_orbax_steps_and_saves_in_flight(tmp_path):
+    from pipeline.chaos.observers import orbax_saving, orbax_steps
+
+    for name in ("20", "40", "60.orbax-checkpoint-tmp-7", "x.orbax-checkpoint-tmp-1"):
+        (tmp_path / name).mkdir()
+    assert orbax_steps(str(tmp_path)) == [20, 40] and orbax_saving(str(tmp_path)) == 60
+    assert orbax_saving(str(tmp_path / "missing")) is None

@@ -1,4 +1,4 @@
-"""Small tabular models with known values, for tests and examples.
+"""Small tabular models with known values, for the search tests.
 
 Embeddings are int32 ids ``[B]`` into numpy tables, so expected search values
 can be computed by hand (or by exact expectimax / minimax on the table).

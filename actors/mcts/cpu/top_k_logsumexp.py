@@ -1,18 +1,17 @@
-"""The ``k`` largest logits of each row and the row's log-sum-exp: a decision node's child slots.
+"""The ``k`` largest logits of each row and the row's log-sum-exp, as one C++ kernel.
 
 :func:`top_k_logsumexp` returns what ``jax.lax.top_k`` and ``jax.nn.logsumexp`` return
-together. On XLA:CPU it runs one C++ kernel (``csrc/top_k_logsumexp.cc``, built on
-first use by :mod:`actors.mcts.native_build`) that reads each row twice instead of
-XLA's TopK (a partial sort of every row) plus a reduction: ~3x faster on 16-64 rows of
-4,672 chess move logits, where it is most of the search's work outside the network
-(BENCHMARKS.md, "MCTS search", session 12). Values and indices are exactly
-``jax.lax.top_k``'s (same order, same tie-breaking); the log-sum-exp agrees to rounding
-(~1e-6 relative).
+together (the CPU layer's ``top_k_logsumexp``, :mod:`actors.mcts.primitives`). On
+XLA:CPU it runs ``csrc/top_k_logsumexp.cc`` (built on first use by
+:mod:`actors.mcts.cpu.native_build`), which reads each row twice instead of XLA's TopK
+plus a reduction (timings: BENCHMARKS.md, "MCTS search"). Values and indices are
+exactly ``jax.lax.top_k``'s (same order, same tie-breaking); the log-sum-exp agrees to
+rounding (~1e-6 relative).
 
 Other backends, dtypes other than float32, ``k > MAX_NATIVE_K``, a machine without a
 C++ compiler, and ``VQM_NATIVE_KERNELS=0`` (read when a function is compiled) lower to
-the XLA reference :func:`reference`. :func:`native_status` says which path a CPU
-compile takes.
+the XLA ops of :func:`reference`. :func:`native_status` says which path a CPU compile
+takes.
 """
 
 from __future__ import annotations
@@ -29,7 +28,7 @@ import jax.numpy as jnp
 from jax.extend.core import Primitive
 from jax.interpreters import batching, mlir
 
-from actors.mcts import native_build
+from actors.mcts.cpu import native_build
 
 SOURCE = Path(__file__).parent / "csrc" / "top_k_logsumexp.cc"
 TARGET = "vqm_top_k_logsumexp"
@@ -43,9 +42,9 @@ def reference(logits, k: int):
     ``jax.lax.top_k`` and the log-sum-exp with the row maximum taken from the top values.
 
     The maximum is a reduction over the ``k`` values, not the slice ``values[..., :1]``
-    (XLA keeps ``top_k`` as its TopK kernel only when both outputs are used whole; a
-    slice of the values leaves a full sort, ~30x slower), and not another pass over the
-    logits (a slow windowed reduction on XLA:CPU).
+    (XLA:CPU keeps ``top_k`` as its TopK kernel only when both outputs are used whole;
+    a slice of the values leaves a full sort of every row), and not another pass over
+    the logits.
     """
     values, indices = jax.lax.top_k(logits, k)
     amax = jnp.max(values, axis=-1, keepdims=True)
