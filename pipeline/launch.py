@@ -66,10 +66,9 @@ def program_from_args(args: argparse.Namespace):
         raise ValueError(f"{args.config}: {e}") from e
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    add_program_arguments(parser)
-    args = parser.parse_args(argv)
+def prepare_launch(args: argparse.Namespace):
+    """Logging set up, then ``(program, launcher kwargs)`` from the parsed arguments;
+    ``(None, None)`` after printing the error when the config or a stage is bad."""
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
@@ -77,8 +76,17 @@ def main(argv: list[str] | None = None) -> int:
         program = program_from_args(args)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
+        return None, None
+    return program, ({"address": args.ray_address} if args.launcher == "ray" else {})
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    add_program_arguments(parser)
+    args = parser.parse_args(argv)
+    program, kwargs = prepare_launch(args)
+    if program is None:
         return 2
-    kwargs = {"address": args.ray_address} if args.launcher == "ray" else {}
     try:
         status = launch(program, args.launcher, **kwargs)
     except Terminated:

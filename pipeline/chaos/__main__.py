@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import sys
 
 from pipeline.chaos.runner import run_chaos
-from pipeline.launch import add_program_arguments, program_from_args
+from pipeline.launch import add_program_arguments, prepare_launch
 from pipeline.signals import EXIT_SIGTERM, Terminated
 
 
@@ -37,15 +36,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
-    )
-    try:
-        program = program_from_args(args)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
+    program, launcher_kwargs = prepare_launch(args)
+    if program is None:
         return 2
-    launcher_kwargs = {"address": args.ray_address} if args.launcher == "ray" else {}
     try:
         summary = run_chaos(
             program,
