@@ -80,6 +80,19 @@ def prepare_launch(args: argparse.Namespace):
     return program, ({"address": args.ray_address} if args.launcher == "ray" else {})
 
 
+def run_stoppable(run):
+    """``(run(), None)``, or ``(None, exit status)`` after SIGTERM (143) or Ctrl-C (130)
+    stopped the program, with the line saying so on stderr."""
+    try:
+        return run(), None
+    except Terminated:
+        print("terminated (SIGTERM); all nodes stopped", file=sys.stderr)
+        return None, EXIT_SIGTERM
+    except KeyboardInterrupt:
+        print("interrupted; all nodes stopped", file=sys.stderr)
+        return None, 130
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     add_program_arguments(parser)
@@ -87,14 +100,9 @@ def main(argv: list[str] | None = None) -> int:
     program, kwargs = prepare_launch(args)
     if program is None:
         return 2
-    try:
-        status = launch(program, args.launcher, **kwargs)
-    except Terminated:
-        print("terminated (SIGTERM); all nodes stopped", file=sys.stderr)
-        return EXIT_SIGTERM
-    except KeyboardInterrupt:
-        print("interrupted; all nodes stopped", file=sys.stderr)
-        return 130
+    status, stopped = run_stoppable(lambda: launch(program, args.launcher, **kwargs))
+    if stopped is not None:
+        return stopped
     print(json.dumps(status, indent=2))
     return 0
 

@@ -11,8 +11,7 @@ import json
 import sys
 
 from pipeline.chaos.runner import run_chaos
-from pipeline.launch import add_program_arguments, prepare_launch
-from pipeline.signals import EXIT_SIGTERM, Terminated
+from pipeline.launch import add_program_arguments, prepare_launch, run_stoppable
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -39,8 +38,9 @@ def main(argv: list[str] | None = None) -> int:
     program, launcher_kwargs = prepare_launch(args)
     if program is None:
         return 2
-    try:
-        summary = run_chaos(
+
+    def chaos():
+        return run_chaos(
             program,
             args.launcher,
             args.kills,
@@ -51,15 +51,14 @@ def main(argv: list[str] | None = None) -> int:
             max_gap_s=args.max_gap_s,
             recover_timeout_s=args.recover_timeout_s,
         )
+
+    try:
+        summary, stopped = run_stoppable(chaos)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    except Terminated:
-        print("terminated (SIGTERM); all nodes stopped", file=sys.stderr)
-        return EXIT_SIGTERM
-    except KeyboardInterrupt:
-        print("interrupted; all nodes stopped", file=sys.stderr)
-        return 130
+    if stopped is not None:
+        return stopped
     brief = {k: v for k, v in summary.items() if k not in ("kills", "status")}
     print(json.dumps(brief, indent=2))
     print(f"summary: {summary['out_dir']}/summary.json", file=sys.stderr)
