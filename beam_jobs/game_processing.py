@@ -35,6 +35,7 @@ class JobSettings:
     rules: game_filter.GameFilter = game_filter.GameFilter()
     split_rule: splits.SplitRule = splits.SplitRule("hash", "0.05")
     store_legal: bool = True  # False: legal actions omitted, rebuilt from observations
+    terminal_reward: str = "checkmate"  # game_replay.TERMINAL_REWARDS
 
 
 def process_game(
@@ -89,7 +90,9 @@ def process_game(
         plies=len(sans),
         split=split,
     )
-    trajectories = game_replay.build_trajectories(game, gid, settings.view, meta)
+    trajectories = game_replay.build_trajectories(
+        game, gid, settings.view, meta, settings.terminal_reward
+    )
     records = [(split, schema.serialize(t)) for t in trajectories]
     positions = sum(t.num_steps for t in trajectories)
     return records, Kept(split, len(sans), positions, len(trajectories), white_elo, black_elo)

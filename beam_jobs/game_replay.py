@@ -224,17 +224,36 @@ def _traj(
     )
 
 
+TERMINAL_REWARDS = ("checkmate", "result")
+
+
 def build_trajectories(
-    game: ReplayedGame, gid: str, view: str, meta: schema.GameMeta
+    game: ReplayedGame,
+    gid: str,
+    view: str,
+    meta: schema.GameMeta,
+    terminal_reward: str = "checkmate",
 ) -> list[schema.Trajectory]:
-    """The trajectories of ``view`` ("single": white then black; "two": one)."""
+    """The trajectories of ``view`` ("single": white then black; "two": one).
+
+    Value targets are the game's result at every step (the mover's view).
+    ``terminal_reward``: "checkmate" rewards the last step with the result only
+    when the game ends in checkmate (a resignation, agreed draw or time loss is
+    not a transition the model can see, so its last step gets reward 0);
+    "result" rewards every game's last step with its result.
+    """
+    if terminal_reward not in TERMINAL_REWARDS:
+        raise ValueError(
+            f"terminal_reward must be one of {TERMINAL_REWARDS}, got {terminal_reward!r}"
+        )
     num_plies = len(game.actions)
     z_white = RESULT_VALUE[meta.result]
+    rewarded = terminal_reward == "result" or game.final_board.is_checkmate()
     if view == "two":
         signs = np.where(np.arange(num_plies) % 2 == 0, 1.0, -1.0).astype(np.float32)
         values = (z_white * signs).astype(np.float32)
         rewards = np.zeros(num_plies, np.float32)
-        rewards[-1] = values[-1]
+        rewards[-1] = values[-1] if rewarded else 0.0
         final = fast_encoding.observation_bytes(game.final_board, game.repetitions_final)
         return [_traj(game, range(num_plies), gid, view, -1, rewards, values, final, meta)]
     if view != "single":
@@ -247,7 +266,7 @@ def build_trajectories(
         z = z_white if color == 0 else -z_white
         values = np.full(len(plies), z, np.float32)
         rewards = np.zeros(len(plies), np.float32)
-        rewards[-1] = z
+        rewards[-1] = z if rewarded else 0.0
         perspective = chess.WHITE if color == 0 else chess.BLACK
         final = fast_encoding.observation_bytes(
             game.final_board, game.repetitions_final, perspective=perspective

@@ -3,7 +3,8 @@
 Usage::
 
   python -m beam_jobs.pgn_to_tfrecord --input 'games/*.pgn.zst' [--input ...] \\
-      --output_dir DIR --view single|two [--legal_actions store|omit] [--min_elo N] [--min_date D] [--max_date D] \\
+      --output_dir DIR --view single|two [--legal_actions store|omit] \\
+      [--terminal_reward checkmate|result] [--min_elo N] [--min_date D] [--max_date D] \\
       [--validation hash:0.05|date:YYYY.MM.DD|glob:PATTERN|none] \\
       [--games_per_chunk 500] [--records_per_shard 20000] [--overwrite] [Beam pipeline options]
 
@@ -30,6 +31,7 @@ from apache_beam.options.pipeline_options import PipelineOptions
 from beam_jobs import (
     game_filter,
     game_processing,
+    game_replay,
     job_stats,
     pgn_io,
     schema,
@@ -130,6 +132,12 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
         help="store legal indices per step, or omit them (readers rebuild them from observations)",
     )
     parser.add_argument(
+        "--terminal_reward",
+        choices=game_replay.TERMINAL_REWARDS,
+        default="checkmate",
+        help="reward a game's last step with its result only after checkmate, or always",
+    )
+    parser.add_argument(
         "--overwrite",
         action="store_true",
         help="replace existing shards (at the end of a successful run)",
@@ -155,7 +163,11 @@ def run(argv: list[str] | None = None) -> None:
     args, beam_args = parse_args(sys.argv[1:] if argv is None else argv)
     rules = game_filter.GameFilter(args.min_elo, args.min_date, args.max_date, args.min_plies)
     settings = game_processing.JobSettings(
-        args.view, rules, splits.SplitRule.parse(args.validation), args.legal_actions == "store"
+        args.view,
+        rules,
+        splits.SplitRule.parse(args.validation),
+        args.legal_actions == "store",
+        args.terminal_reward,
     )
     _prepare_output(args.output_dir, args.overwrite)
     job_info = {
@@ -168,6 +180,7 @@ def run(argv: list[str] | None = None) -> None:
             "min_plies": args.min_plies,
             "validation": args.validation,
             "legal_actions": args.legal_actions,
+            "terminal_reward": args.terminal_reward,
             "schema_version": schema.SCHEMA_VERSION,
         }
     }

@@ -220,13 +220,19 @@ def window_dataset(
     shard: tuple[int, int] | None = None,
     num_codebooks: int = 0,
     corrupt: shard_records.CorruptShards | None = None,
+    end_fraction: float = 0.0,
 ) -> tf.data.Dataset:
     """Windows (see module docstring), one per trajectory visit, start ~ U[0, T).
 
     With a ``seed`` the stream is reproducible: every call yields the same records
     in the same order, with the same window starts and padding actions.
+    ``end_fraction`` in [0, 1]: the share of windows that hold the game's last
+    step, start ~ U[max(0, T - length), T) (oversamples the ends of games, where
+    the terminal rewards are); the rest start ~ U[0, T).
     ``corrupt``: see ``trajectory_dataset``.
     """
+    if not 0.0 <= end_fraction <= 1.0:
+        raise ValueError(f"end_fraction must be in [0, 1], got {end_fraction}")
     trajectories = trajectory_dataset(
         pattern,
         shuffle_files=seed is not None or repeat,
@@ -238,18 +244,23 @@ def window_dataset(
     if shuffle_buffer:
         trajectories = trajectories.shuffle(shuffle_buffer, seed=seed)
 
+    def window_start(num_steps, uniform):
+        """uniform float32 [2] in [0, 1) -> int32 start (see ``end_fraction``)."""
+        lowest = tf.where(uniform[0] < end_fraction, tf.maximum(num_steps - length, 0), 0)
+        span = tf.cast(num_steps - lowest, tf.float32)
+        offset = tf.minimum(tf.cast(uniform[1] * span, tf.int32), num_steps - lowest - 1)
+        return lowest + offset
+
     def to_window(index, traj):
         if seed is None:
-            start = tf.random.uniform([], 0, traj["num_steps"], dtype=tf.int32)
+            start = window_start(traj["num_steps"], tf.random.uniform([2]))
             return make_window(traj, length, start, packed, num_codebooks)
         # Stateless draws keyed by (seed, position in the stream): the start and the
         # padding actions do not depend on how the parallel map schedules.
         keys = tf.random.experimental.stateless_split(
             tf.stack([tf.constant(seed, tf.int64), index]), 2
         )
-        start = tf.random.stateless_uniform(
-            [], keys[0], minval=0, maxval=traj["num_steps"], dtype=tf.int32
-        )
+        start = window_start(traj["num_steps"], tf.random.stateless_uniform([2], keys[0]))
         return make_window(traj, length, start, packed, num_codebooks, key=keys[1])
 
     return trajectories.enumerate().map(to_window, num_parallel_calls=tf.data.AUTOTUNE)

@@ -94,7 +94,10 @@ def make(path: str, scale: str, steps: int | None = None) -> ml_collections.Conf
     c.loss = ml_collections.ConfigDict(dict(value_weight=1.0, reward_weight=1.0))
     c.optim = ml_collections.ConfigDict(
         dict(
-            learning_rate=3e-4 if scale == "paper" else 1e-3,  # cpu_small: short budgets
+            # cpu_small: short budgets; cpu_trunk fine-tunes a trained trunk, so a
+            # smaller rate after a linear warm-up keeps its policy and value.
+            learning_rate={"paper": 3e-4, "cpu_trunk": 3e-4}.get(scale, 1e-3),
+            warmup_steps=200 if scale == "cpu_trunk" else 0,
             decay_steps=100_000,
             decay_rate=0.9,
             staircase=False,
@@ -121,6 +124,9 @@ def make(path: str, scale: str, steps: int | None = None) -> ml_collections.Conf
                 "chess", view, f"{labelled}validation", "trajectories-*.tfrecord.gz"
             ),
             valid_windows=2048,  # fixed validation windows (sampled once, seed 0)
+            # Share of training windows that hold the game's last step (its terminal
+            # reward); cpu_trunk oversamples game ends so the reward head sees mates.
+            end_fraction=0.25 if scale == "cpu_trunk" else 0.0,
             shuffle_buffer=2048,
             prefetch=4,
         )

@@ -41,6 +41,7 @@ def main(argv):
             m,
             seed=config.seed + start_step,
             shuffle_buffer=d.shuffle_buffer,
+            end_fraction=d.get("end_fraction", 0.0),
         )
 
     make_valid = None

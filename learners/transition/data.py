@@ -25,8 +25,11 @@ def record_batches(
     seed: int = 0,
     shuffle_buffer: int = 2048,
     repeat: bool = True,
+    end_fraction: float = 0.0,
 ) -> Iterator[dict]:
-    """Endless (or one-pass) batches of random windows of the records ``pattern``."""
+    """Endless (or one-pass) batches of random windows of the records ``pattern``
+    (``end_fraction``: share of windows that hold the game's end; see
+    ``beam_jobs.readers.window_dataset``)."""
     dataset = readers.window_dataset(
         pattern,
         length,
@@ -35,6 +38,7 @@ def record_batches(
         repeat=repeat,
         packed=True,
         num_codebooks=num_codebooks,
+        end_fraction=end_fraction,
     )
     dataset = dataset.batch(batch_size, drop_remainder=repeat).prefetch(2)
     for packed in dataset.as_numpy_iterator():

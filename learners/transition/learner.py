@@ -52,6 +52,11 @@ class TransitionLearner:
         self.schedule = optax.exponential_decay(
             o.learning_rate, o.decay_steps, o.decay_rate, staircase=o.staircase
         )
+        warmup = int(o.get("warmup_steps", 0))
+        if warmup > 0:  # linear warm-up from 0, then the decay from the warm-up's end
+            self.schedule = optax.join_schedules(
+                [optax.linear_schedule(0.0, o.learning_rate, warmup), self.schedule], [warmup]
+            )
         self.optimizer = optax.chain(
             optax.clip_by_global_norm(o.grad_clip), optax.adam(self.schedule)
         )

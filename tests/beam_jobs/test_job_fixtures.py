@@ -62,7 +62,9 @@ def test_records_agree_with_python_chess_move_by_move(dataset, request):
             board.push(move)
         assert step == traj.num_steps == len(row["actions"])
         assert row["rewards"][:-1] == [0.0] * (step - 1)
-        assert row["rewards"][-1] == row["value_targets"][-1]
+        # Only a checkmate rewards the last step; a resignation or agreement does not.
+        expected = row["value_targets"][-1] if board.is_checkmate() else 0.0
+        assert row["rewards"][-1] == expected
         assert row["meta"]["plies"] == ply + 1
         if traj.view == "single":
             assert row["color"] == ("white" if traj.color == 0 else "black")

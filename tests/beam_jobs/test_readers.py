@@ -62,6 +62,23 @@ def test_windows_start_anywhere(single_dataset):
     assert min(padded) < 10 and max(padded) == 10  # some windows run past the end
 
 
+def test_end_fraction_oversamples_game_ends(single_dataset):
+    out, _ = single_dataset
+    pattern = schema.shard_pattern(str(out), "train")
+
+    def share_with_end(end_fraction):
+        ds = readers.window_dataset(pattern, 10, seed=2, end_fraction=end_fraction)
+        # A window holds the game's last step iff it is padded past the end, or
+        # (start = T - 10) ends on it; padding is what the window shows.
+        return np.mean([w["policy_mask"].numpy()[-1] == 0 for w in ds.take(400)])
+
+    uniform, half, ends = share_with_end(0.0), share_with_end(0.5), share_with_end(1.0)
+    assert ends > 0.8  # start ~ U[T - 10, T): padded unless start = T - 10
+    assert uniform + 0.2 < half < ends
+    with pytest.raises(ValueError, match="end_fraction"):
+        readers.window_dataset(pattern, 10, end_fraction=1.5)
+
+
 def test_seeded_window_streams_repeat_exactly(single_dataset):
     out, _ = single_dataset
     pattern = schema.shard_pattern(str(out), "*")  # every shard: a parallel interleave

@@ -137,6 +137,20 @@ def test_configs_parse():
         transition_configs.get_config("vq_hybrid_huge")
 
 
+def test_warmup_ramps_the_learning_rate_then_decays():
+    c = tiny_config("muzero_two_player")
+    c.optim.update(learning_rate=1e-3, warmup_steps=10, decay_steps=100, decay_rate=0.5)
+    schedule = TransitionLearner(c).schedule
+    assert float(schedule(0)) == 0.0
+    np.testing.assert_allclose(float(schedule(5)), 5e-4, rtol=1e-6)
+    np.testing.assert_allclose(float(schedule(10)), 1e-3, rtol=1e-6)
+    np.testing.assert_allclose(float(schedule(110)), 5e-4, rtol=1e-5)  # decay after warm-up
+    c.optim.warmup_steps = 0
+    np.testing.assert_allclose(float(TransitionLearner(c).schedule(0)), 1e-3, rtol=1e-6)
+    trunk = transition_configs.get_config("vq_hybrid_cpu_trunk")
+    assert trunk.optim.warmup_steps > 0 and trunk.data.end_fraction > 0
+
+
 def test_sigterm_saves_and_stops_and_budget_counts_across_resumes(tmp_path):
     import json
     import os
