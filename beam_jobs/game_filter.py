@@ -2,7 +2,8 @@
 
 Skip reasons (the keys of ``stats.json``'s ``skipped``): ``parse_error``,
 ``null_move``, ``illegal_move``, ``ambiguous_move``, ``variant`` (a Variant
-tag other than standard, or a FEN/SetUp start position), ``no_result``,
+tag other than standard, or a FEN/SetUp start position unless ``fen_starts``),
+``bad_fen`` (a FEN start python-chess rejects), ``no_result``,
 ``no_moves``, ``too_short`` (fewer than ``min_plies``), ``missing_elo`` /
 ``low_elo`` (only with ``min_elo``), ``missing_date`` / ``out_of_date_range``
 (only with a date range) and ``decode_error``.
@@ -27,6 +28,7 @@ class GameFilter:
     min_date: str | None = None
     max_date: str | None = None
     min_plies: int = 2
+    fen_starts: bool = False  # keep games from a FEN (SetUp 1): puzzles, book games
 
 
 def parse_elo(value: str | None) -> int:
@@ -54,7 +56,7 @@ def header_skip_reason(tags: dict[str, str], movetext_result: str | None, rules:
     """Skip reason from the tags alone, or None to go on and replay the game."""
     if tags.get("Variant", "").strip().lower() not in STANDARD_VARIANTS:
         return "variant"
-    if "FEN" in tags or tags.get("SetUp", "0").strip() == "1":
+    if ("FEN" in tags or tags.get("SetUp", "0").strip() == "1") and not rules.fen_starts:
         return "variant"
     result = tags.get("Result", movetext_result or "*").strip()
     if result not in pgn_text.RESULTS:

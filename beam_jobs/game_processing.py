@@ -62,7 +62,10 @@ def process_game(
     if len(sans) < settings.rules.min_plies:
         return skip("too_short", f"{len(sans)} plies")
     try:
-        game = game_replay.replay_game(sans, store_legal=settings.store_legal)
+        start_fen = None
+        if settings.rules.fen_starts:
+            start_fen = tags.get("FEN", "").strip() or None
+        game = game_replay.replay_game(sans, store_legal=settings.store_legal, start_fen=start_fen)
     except game_replay.IllegalMoveError as e:
         return skip(e.reason, str(e))
     except Exception as e:  # noqa: BLE001

@@ -51,7 +51,8 @@ class ReplayedGame:
     observations: uint8 [P, 72] (side to move); actions: P ints;
     legal: P int16 byte strings (sorted legal indices); legal_counts: P ints;
     final_board: board after the last move; repetitions_final: prior occurrences
-    of the final position; uci: P UCI strings.
+    of the final position; uci: P UCI strings; white_first: White made the
+    first move (False for a game from a FEN with Black to move).
     """
 
     observations: np.ndarray
@@ -61,6 +62,7 @@ class ReplayedGame:
     uci: list[str]
     final_board: chess.Board
     repetitions_final: int
+    white_first: bool = True
 
 
 def _resolve(board: chess.Board, san: str, moves: list[chess.Move], ply: int) -> chess.Move:
@@ -135,15 +137,25 @@ def _parse_san(board: chess.Board, san: str, ply: int) -> chess.Move:
 
 
 def replay_game(
-    sans: list[str], cache: LegalCache | None = None, store_legal: bool = True
+    sans: list[str],
+    cache: LegalCache | None = None,
+    store_legal: bool = True,
+    start_fen: str | None = None,
 ) -> ReplayedGame:
-    """Replays SAN tokens from the standard start; raises IllegalMoveError.
+    """Replays SAN tokens from the standard start (or ``start_fen``); raises
+    IllegalMoveError (reason ``bad_fen`` for a FEN python-chess rejects).
 
     With ``store_legal=False`` no legal-move list is generated (moves are
     resolved with ``parse_san``) and ``legal``/``legal_counts`` stay empty.
     """
     cache = _DEFAULT_CACHE if cache is None else cache
-    board = chess.Board()
+    try:
+        board = chess.Board(start_fen) if start_fen else chess.Board()
+    except ValueError as e:
+        raise IllegalMoveError("bad_fen", 0, "", f"{start_fen!r} ({e})") from None
+    if start_fen and board.status() != chess.STATUS_VALID:
+        raise IllegalMoveError("bad_fen", 0, "", f"{start_fen!r} ({board.status()!r})")
+    white_first = board.turn == chess.WHITE
     seen: dict = {}
     observations, actions, legal, counts, uci = [], [], [], [], []
     index_by_turn = fast_encoding.INDEX_BY_TURN
@@ -168,7 +180,7 @@ def replay_game(
         board.push(move)
     final_reps = seen.get(board._transposition_key(), 0)
     obs_array = fast_encoding.observations_from_rows(observations)
-    return ReplayedGame(obs_array, actions, legal, counts, uci, board, final_reps)
+    return ReplayedGame(obs_array, actions, legal, counts, uci, board, final_reps, white_first)
 
 
 def derive_termination(board: chess.Board) -> str:
@@ -185,9 +197,11 @@ def derive_termination(board: chess.Board) -> str:
 
 
 def game_id(tags: dict[str, str], uci: list[str]) -> str:
-    """Stable 16-hex-digit id: SHA-256 of key tags and the UCI mainline."""
+    """Stable 16-hex-digit id: SHA-256 of key tags (and the FEN of a game that
+    starts from one) and the UCI mainline."""
     key = "|".join(
         [tags.get(t, "") for t in ("Event", "Site", "Date", "Round", "White", "Black", "Result")]
+        + ([tags["FEN"].strip()] if tags.get("FEN", "").strip() else [])
         + [" ".join(uci)]
     )
     return hashlib.sha256(key.encode("utf-8")).hexdigest()[:16]
@@ -249,8 +263,10 @@ def build_trajectories(
     num_plies = len(game.actions)
     z_white = RESULT_VALUE[meta.result]
     rewarded = terminal_reward == "result" or game.final_board.is_checkmate()
+    white_parity = 0 if game.white_first else 1  # the plies White moves on are even/odd
     if view == "two":
-        signs = np.where(np.arange(num_plies) % 2 == 0, 1.0, -1.0).astype(np.float32)
+        white_moves = np.arange(num_plies) % 2 == white_parity
+        signs = np.where(white_moves, 1.0, -1.0).astype(np.float32)
         values = (z_white * signs).astype(np.float32)
         rewards = np.zeros(num_plies, np.float32)
         rewards[-1] = values[-1] if rewarded else 0.0
@@ -260,7 +276,7 @@ def build_trajectories(
         raise ValueError(f"unknown view {view!r}; expected one of {schema.VIEWS}")
     out = []
     for color in (0, 1):
-        plies = range(color, num_plies, 2)
+        plies = range(color ^ white_parity, num_plies, 2)
         if len(plies) == 0:
             continue
         z = z_white if color == 0 else -z_white

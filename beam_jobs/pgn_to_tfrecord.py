@@ -4,7 +4,8 @@ Usage::
 
   python -m beam_jobs.pgn_to_tfrecord --input 'games/*.pgn.zst' [--input ...] \\
       --output_dir DIR --view single|two [--legal_actions store|omit] \\
-      [--terminal_reward checkmate|result] [--min_elo N] [--min_date D] [--max_date D] \\
+      [--terminal_reward checkmate|result] [--fen_starts] \\
+      [--min_elo N] [--min_date D] [--max_date D] \\
       [--validation hash:0.05|date:YYYY.MM.DD|glob:PATTERN|none] \\
       [--games_per_chunk 500] [--records_per_shard 20000] [--overwrite] [Beam pipeline options]
 
@@ -122,6 +123,11 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     parser.add_argument("--min_date", default=None, help="YYYY.MM.DD inclusive")
     parser.add_argument("--max_date", default=None, help="YYYY.MM.DD inclusive")
     parser.add_argument("--min_plies", type=int, default=2)
+    parser.add_argument(
+        "--fen_starts",
+        action="store_true",
+        help="keep games that start from a FEN (SetUp 1): puzzles, book games",
+    )
     parser.add_argument("--validation", default="hash:0.05", help=splits.__doc__.split("\n")[0])
     parser.add_argument("--games_per_chunk", type=int, default=500)
     parser.add_argument("--records_per_shard", type=int, default=20_000)
@@ -161,7 +167,9 @@ def _prepare_output(output_dir: str, overwrite: bool) -> None:
 
 def run(argv: list[str] | None = None) -> None:
     args, beam_args = parse_args(sys.argv[1:] if argv is None else argv)
-    rules = game_filter.GameFilter(args.min_elo, args.min_date, args.max_date, args.min_plies)
+    rules = game_filter.GameFilter(
+        args.min_elo, args.min_date, args.max_date, args.min_plies, args.fen_starts
+    )
     settings = game_processing.JobSettings(
         args.view,
         rules,
@@ -178,6 +186,7 @@ def run(argv: list[str] | None = None) -> None:
             "min_date": args.min_date,
             "max_date": args.max_date,
             "min_plies": args.min_plies,
+            "fen_starts": args.fen_starts,
             "validation": args.validation,
             "legal_actions": args.legal_actions,
             "terminal_reward": args.terminal_reward,

@@ -45,9 +45,10 @@ DEFAULT_WINDOW = 10
 
 
 def matching_files(pattern: str | list[str], what: str = "TFRecord shards") -> list[str]:
-    """Sorted paths matching one glob or a list of globs (any tf.io.gfile filesystem);
-    ``FileNotFoundError`` naming the patterns when nothing matches."""
-    patterns = [pattern] if isinstance(pattern, str) else list(pattern)
+    """Sorted paths matching one glob, a comma-separated string of globs or a list
+    of globs (any tf.io.gfile filesystem); ``FileNotFoundError`` naming the
+    patterns when nothing matches."""
+    patterns = pattern.split(",") if isinstance(pattern, str) else list(pattern)
     paths = sorted(p for pat in patterns for p in tf.io.gfile.glob(pat))
     if not paths:
         raise FileNotFoundError(f"no {what} match {patterns}")

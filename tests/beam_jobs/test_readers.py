@@ -104,3 +104,13 @@ def test_transitions(single_dataset):
         expected_next = obs[i + 1] if i + 1 < t else traj["final_observation"].numpy()
         np.testing.assert_array_equal(row["next_observation"].numpy(), expected_next)
         assert bool(row["next_is_terminal"]) == (i == t - 1)
+
+
+def test_comma_separated_globs_match_like_a_list(single_dataset):
+    out, _ = single_dataset
+    train, valid = (schema.shard_pattern(str(out), s) for s in ("train", "validation"))
+    both = readers.matching_files(f"{train},{valid}")
+    assert both == readers.matching_files([train, valid])
+    assert len(both) == len(readers.matching_files(train)) + len(readers.matching_files(valid))
+    with pytest.raises(FileNotFoundError, match="nowhere"):
+        readers.matching_files(f"{out}/nowhere-*,{out}/none-*")

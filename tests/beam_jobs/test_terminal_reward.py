@@ -57,3 +57,22 @@ def test_result_mode_rewards_every_decisive_end():
 def test_unknown_terminal_reward_is_named():
     with pytest.raises(ValueError, match="terminal_reward.*'mate'"):
         _trajectories(FOOLS_MATE, "0-1", "two", terminal_reward="mate")
+
+
+# Black to move, and mates with Qh4# (the position of FOOLS_MATE after 3 plies).
+BLACK_TO_MATE = "rnbqkbnr/pppp1ppp/8/4p3/6P1/5P2/PPPPP2P/RNBQKBNR b KQkq - 0 2"
+
+
+def test_a_game_from_a_fen_with_black_to_move():
+    game = game_replay.replay_game(["Qh4#"], store_legal=True, start_fen=BLACK_TO_MATE)
+    assert not game.white_first and game.final_board.is_checkmate()
+    (black,) = game_replay.build_trajectories(game, "g", "single", _meta("0-1", 1))
+    assert black.color == 1 and list(black.rewards) == [1.0]
+    assert list(black.value_targets) == [1.0]
+    (two,) = game_replay.build_trajectories(game, "g", "two", _meta("0-1", 1))
+    assert list(two.value_targets) == [1.0] and list(two.rewards) == [1.0]
+
+
+def test_a_bad_fen_is_named():
+    with pytest.raises(game_replay.IllegalMoveError, match="bad_fen.*8/8/8"):
+        game_replay.replay_game(["e4"], start_fen="8/8/8/8/8/8/8/8 w - - 0 1")
