@@ -1,7 +1,7 @@
 """Mate-in-one examples from games: one-move PGN games that end in checkmate.
 
     python -m beam_jobs.mate_in_one --pgn games.pgn [--pgn ...] --out mates.pgn \
-        [--max_per_game 8] [--max_examples N]
+        [--max_per_game 8] [--max_moves 1] [--max_examples N]
 
 Human master games almost never reach a mate (8 positions with a mate in one in
 1,000 games of ``train-002``), so a reward head trained on them never sees one.
@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import io
+import random
 import sys
 from collections.abc import Iterable, Iterator
 
@@ -43,10 +44,16 @@ def mating_moves(board: chess.Board) -> list[chess.Move]:
 
 
 def mate_examples(
-    games: Iterable[chess.pgn.Game], source: str, max_per_game: int | None = None
+    games: Iterable[chess.pgn.Game],
+    source: str,
+    max_per_game: int | None = None,
+    max_moves: int | None = None,
+    seed: int = 0,
 ) -> Iterator[tuple[chess.Board, chess.Move, str]]:
     """(position, mating move, "source#game:ply") for every position of ``games``
-    with a mate in one (at most ``max_per_game`` positions per game, the last ones)."""
+    with a mate in one: at most ``max_per_game`` positions per game (the last
+    ones) and ``max_moves`` mating moves per position (a seeded sample)."""
+    rng = random.Random(seed)
     for number, game in enumerate(games, 1):
         board = game.board()
         found = []
@@ -60,6 +67,8 @@ def mate_examples(
         if max_per_game is not None:
             found = found[-max_per_game:]
         for position, mates, ply in found:
+            if max_moves is not None and len(mates) > max_moves:
+                mates = rng.sample(mates, max_moves)
             for move in mates:
                 yield position, move, f"{source}#{number}:{ply}"
 
@@ -86,7 +95,11 @@ def read_games(path: str) -> Iterator[chess.pgn.Game]:
 
 
 def write_examples(
-    paths: list[str], out: str, max_per_game: int | None, max_examples: int | None
+    paths: list[str],
+    out: str,
+    max_per_game: int | None,
+    max_examples: int | None,
+    max_moves: int | None = None,
 ) -> dict:
     """Writes ``out``; returns counts (games, positions, examples)."""
     seen: set[str] = set()
@@ -100,7 +113,7 @@ def write_examples(
                     counts["games"] += 1
                     yield game
 
-            for board, move, site in mate_examples(counted(), path, max_per_game):
+            for board, move, site in mate_examples(counted(), path, max_per_game, max_moves):
                 key = board.epd()
                 if key + move.uci() in seen:
                     continue
@@ -122,9 +135,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--max_per_game", type=int, default=None, help="keep a game's last N mate positions"
     )
+    parser.add_argument(
+        "--max_moves", type=int, default=None, help="mating moves per position (seeded sample)"
+    )
     parser.add_argument("--max_examples", type=int, default=None, help="stop after N examples")
     args = parser.parse_args(argv)
-    counts = write_examples(args.pgn, args.out, args.max_per_game, args.max_examples)
+    counts = write_examples(
+        args.pgn, args.out, args.max_per_game, args.max_examples, args.max_moves
+    )
     print(
         f"{counts['examples']} mate-in-one examples ({counts['positions']} positions) "
         f"from {counts['games']} games -> {args.out}",
