@@ -49,3 +49,12 @@ def test_a_game_with_a_bad_move_is_named(tmp_path):
     pgn.write_text('[Event "b"]\n[Result "*"]\n\n1. e4 Ke7 2. Qh9 *\n')
     with pytest.raises(ValueError, match="bad.pgn: game 1"):
         mate_in_one.write_examples([str(pgn)], str(tmp_path / "o.pgn"), None, None)
+
+
+def test_max_moves_samples_the_mating_moves_of_a_position():
+    board = chess.Board("6k1/5ppp/8/8/8/8/8/RR4K1 w - - 0 1")  # Ra8# and Rb8#
+    game = chess.pgn.Game.from_board(board)
+    every = list(mate_in_one.mate_examples([game], "s"))
+    assert sorted(m.uci() for _, m, _ in every) == ["a1a8", "b1b8"]
+    (one,) = mate_in_one.mate_examples([game], "s", max_moves=1, seed=3)
+    assert one[1].uci() in ("a1a8", "b1b8") and one[2] == "s#1:0"
