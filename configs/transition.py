@@ -94,10 +94,19 @@ def make(path: str, scale: str, steps: int | None = None) -> ml_collections.Conf
     c.loss = ml_collections.ConfigDict(dict(value_weight=1.0, reward_weight=1.0))
     c.optim = ml_collections.ConfigDict(
         dict(
-            # cpu_small: short budgets; cpu_trunk fine-tunes a trained trunk, so a
-            # smaller rate after a linear warm-up keeps its policy and value.
-            learning_rate={"paper": 3e-4, "cpu_trunk": 3e-4}.get(scale, 1e-3),
-            warmup_steps=200 if scale == "cpu_trunk" else 0,
+            learning_rate=3e-4 if scale == "paper" else 1e-3,  # cpu_*: short budgets
+            warmup_steps=100 if scale == "cpu_trunk" else 0,
+            # cpu_trunk: the trunk's modules (``init_from``) stay frozen while g and
+            # g' learn to drive its prediction stack and heads, then fine-tune slowly
+            # (training everything from the start, at up to 1.5e-4 during the warm-up,
+            # cost the root policy 0.08-0.13 top-1 within 100 steps).
+            pretrained_modules=(
+                "repr_fields,repr_in,repr_norm,repr_stack,pred_stack,heads"
+                if scale == "cpu_trunk"
+                else ""
+            ),
+            freeze_pretrained_steps=300,
+            pretrained_lr_scale=0.05,
             decay_steps=100_000,
             decay_rate=0.9,
             staircase=False,

@@ -37,6 +37,15 @@ from runstore.runs import checkpoint_step
 log = logging.getLogger(__name__)
 
 
+def _schedule(peak: float, o: ml_collections.ConfigDict, warmup: int) -> optax.Schedule:
+    """Exponential decay from ``peak``, after a linear warm-up from 0 over ``warmup``
+    steps (the decay counts from the warm-up's end)."""
+    decay = optax.exponential_decay(peak, o.decay_steps, o.decay_rate, staircase=o.staircase)
+    if warmup <= 0:
+        return decay
+    return optax.join_schedules([optax.linear_schedule(0.0, peak, warmup), decay], [warmup])
+
+
 class TransitionLearner:
     """Model + optimiser + jitted steps for one planning path."""
 
@@ -49,17 +58,28 @@ class TransitionLearner:
             raise ValueError(f"path {self.path!r} needs model.num_codebooks > 0")
         self.network = TransitionModel(self.spec)
         o = config.optim
-        self.schedule = optax.exponential_decay(
-            o.learning_rate, o.decay_steps, o.decay_rate, staircase=o.staircase
-        )
-        warmup = int(o.get("warmup_steps", 0))
-        if warmup > 0:  # linear warm-up from 0, then the decay from the warm-up's end
-            self.schedule = optax.join_schedules(
-                [optax.linear_schedule(0.0, o.learning_rate, warmup), self.schedule], [warmup]
+        self.schedule = _schedule(o.learning_rate, o, o.warmup_steps)
+        adam = optax.adam(self.schedule)
+        if o.pretrained_modules:
+            # Linear probing, then fine-tuning: the modules a warm start copies
+            # (``init_from``) stay frozen for ``freeze_pretrained_steps`` while the new
+            # ones learn to read and write their state, then train at
+            # ``pretrained_lr_scale`` times the rate after their own warm-up.
+            pretrained = set(o.pretrained_modules.split(","))
+            frozen = int(o.freeze_pretrained_steps)
+            slow = optax.join_schedules(
+                [
+                    optax.constant_schedule(0.0),
+                    _schedule(o.learning_rate * o.pretrained_lr_scale, o, o.warmup_steps),
+                ],
+                [frozen],
             )
-        self.optimizer = optax.chain(
-            optax.clip_by_global_norm(o.grad_clip), optax.adam(self.schedule)
-        )
+            adam = optax.multi_transform(
+                {"new": adam, "pretrained": optax.adam(slow)},
+                lambda params: {k: "pretrained" if k in pretrained else "new" for k in params},
+            )
+            self.pretrained_schedule = slow
+        self.optimizer = optax.chain(optax.clip_by_global_norm(o.grad_clip), adam)
         self.train_step = jax.jit(self._train_step)
         self.eval_step = jax.jit(self._eval_step)
 

@@ -151,6 +151,38 @@ def test_warmup_ramps_the_learning_rate_then_decays():
     assert trunk.optim.warmup_steps > 0 and trunk.data.end_fraction > 0
 
 
+def test_pretrained_modules_stay_frozen_then_train_slowly():
+    c = tiny_config("muzero_two_player")
+    c.optim.update(pretrained_modules="repr_in,heads", freeze_pretrained_steps=2)
+    c.optim.pretrained_lr_scale = 0.1
+    learner = TransitionLearner(c)
+    window = real_windows(8, 3, num_codebooks=1)
+    state = learner.init(window)
+    batch = learner.to_path_batch(window)
+
+    def moved(a, b):
+        return {
+            k: any(
+                not np.allclose(x, y)
+                for x, y in zip(
+                    jax.tree_util.tree_leaves(a[k]), jax.tree_util.tree_leaves(b[k]), strict=True
+                )
+            )
+            for k in a
+        }
+
+    start = state.params
+    for _ in range(2):
+        state, _ = learner.train_step(state, batch)
+    changed = moved(start, state.params)
+    assert not changed["repr_in"] and not changed["heads"]
+    assert changed["action_stack"] and changed["action_in"]  # the new modules learn
+    frozen_end = state.params
+    state, _ = learner.train_step(state, batch)
+    assert moved(frozen_end, state.params)["repr_in"]  # trains after the freeze
+    assert float(learner.pretrained_schedule(2)) == pytest.approx(0.1 * c.optim.learning_rate)
+
+
 def test_sigterm_saves_and_stops_and_budget_counts_across_resumes(tmp_path):
     import json
     import os
