@@ -41,8 +41,11 @@ $(STAMP): requirements.lock pyproject.toml
 run: setup
 	$(VPY) -m pipeline.main_job --out runs/main
 
+# Test files run on TEST_WORKERS pytest-xdist workers (by file, so a file's
+# module fixtures are built once); TEST_WORKERS=0 runs them in this process.
+TEST_WORKERS ?= 2
 test: setup
-	$(VPY) -m pytest -q
+	$(VPY) -m pytest -q $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile) --durations=10
 
 lint: setup
 	$(VENV)/bin/ruff check .
