@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from actors.agents.learned import bucket_size, pad_rows
 from actors.agents.model_bundle import ModelBundle
 from envs.chess import actions as chess_actions
 from envs.chess import observation as chess_obs
@@ -59,9 +60,15 @@ def step_rewards(bundle: ModelBundle):
         return bundle.network.apply({"params": params}, method=run)
 
     jitted = jax.jit(fn)
-    return lambda obs, actions: np.asarray(
-        jitted(bundle.params, jnp.asarray(obs, jnp.int32), jnp.asarray(actions, jnp.int32))
-    )
+
+    def rewards(obs, actions):
+        n = len(actions)  # padded to a power of two: one compile per size bucket
+        size = bucket_size(n)
+        obs, actions = pad_rows(np.asarray(obs), size), pad_rows(np.asarray(actions), size)
+        out = jitted(bundle.params, jnp.asarray(obs, jnp.int32), jnp.asarray(actions, jnp.int32))
+        return np.asarray(out)[:n]
+
+    return rewards
 
 
 def probe(bundle: ModelBundle, positions: Sequence[tuple[chess.Board, set[chess.Move]]]) -> dict:
