@@ -21,7 +21,6 @@ Writes ``DIR/reward_probe.json``::
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from collections.abc import Sequence
@@ -37,6 +36,7 @@ from envs.chess import actions as chess_actions
 from envs.chess import observation as chess_obs
 from evaluators import tactics
 from networks.transition_model import split_joint_code
+from runstore.checkpoints import write_json
 
 
 def step_rewards(bundle: ModelBundle):
@@ -125,9 +125,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{row['mate_on_top']}/{len(positions)}",
             flush=True,
         )
-    os.makedirs(args.out, exist_ok=True)
-    with open(os.path.join(args.out, "reward_probe.json"), "w") as f:
-        json.dump(result, f, indent=1)
+    write_json(os.path.join(args.out, "reward_probe.json"), result)
     return 0
 
 

@@ -37,6 +37,13 @@ from runstore.runs import checkpoint_step
 log = logging.getLogger(__name__)
 
 
+# Optimiser options added after runs were saved: what a stored run config without
+# them means (configs/transition.py sets every one of them for new runs).
+OPTIM_ADDED = dict(
+    warmup_steps=0, pretrained_modules="", freeze_pretrained_steps=0, pretrained_lr_scale=1.0
+)
+
+
 def _schedule(peak: float, o: ml_collections.ConfigDict, warmup: int) -> optax.Schedule:
     """Exponential decay from ``peak``, after a linear warm-up from 0 over ``warmup``
     steps (the decay counts from the warm-up's end)."""
@@ -57,7 +64,7 @@ class TransitionLearner:
         if paths.uses_codes(self.path) and not self.spec.num_codebooks:
             raise ValueError(f"path {self.path!r} needs model.num_codebooks > 0")
         self.network = TransitionModel(self.spec)
-        o = config.optim
+        o = ml_collections.ConfigDict({**OPTIM_ADDED, **config.optim.to_dict()})
         self.schedule = _schedule(o.learning_rate, o, o.warmup_steps)
         adam = optax.adam(self.schedule)
         if o.pretrained_modules:
