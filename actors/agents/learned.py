@@ -60,11 +60,25 @@ def pad_rows(x: np.ndarray, size: int) -> np.ndarray:
     return np.concatenate([x, np.repeat(x[:1], size - len(x), 0)])
 
 
-def _encode(boards: Sequence[chess.Board]) -> tuple[np.ndarray, np.ndarray]:
-    """(obs int32 [P, 72], legal bool [P, 4672]) padded to P = bucket_size(len)."""
+def sticky_size(n: int, compiled: set[int], shrink_ratio: int) -> int:
+    """The padded batch size for ``n`` rows when ``compiled`` sizes exist already: the
+    smallest of them that holds ``n`` rows while ``n`` fills at least 1/``shrink_ratio``
+    of it, else a new ``bucket_size(n)``. As the games of a batch end, a search keeps
+    its compiled executable until a smaller one would be ``shrink_ratio`` times
+    cheaper per call (a compile costs as much as tens of calls); 1: one size per
+    power of two."""
+    fits = [s for s in compiled if n <= s < n * shrink_ratio]
+    return min(fits) if fits else bucket_size(n)
+
+
+def _encode(
+    boards: Sequence[chess.Board], size: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(obs int32 [P, 72], legal bool [P, 4672]) padded to P = ``size`` (default
+    ``bucket_size(len)``)."""
     obs = np.stack([chess_obs.encode_observation(b) for b in boards])
     legal = np.stack([chess_actions.legal_mask(b) for b in boards])
-    size = bucket_size(len(boards))
+    size = size or bucket_size(len(boards))
     return pad_rows(obs, size), pad_rows(legal, size)
 
 
@@ -128,8 +142,13 @@ class MCTSAgent(_LearnedAgent):
         top_k: int = 16,
         root_slots: int = 128,
         chance_top_k: int | None = DEFAULT_CHANCE_TOP_K,
+        shrink_ratio: int = 4,
     ):
         super().__init__(bundle, name)
+        if shrink_ratio < 1:
+            raise ValueError(f"shrink_ratio must be >= 1, got {shrink_ratio}")
+        self.shrink_ratio = shrink_ratio
+        self._sizes: set[int] = set()  # padded batch sizes searched so far
         if simulations < 1:
             raise ValueError(f"simulations must be >= 1, got {simulations}")
         if chance_mode not in mcts.CHANCE_MODES:
@@ -185,7 +204,9 @@ class MCTSAgent(_LearnedAgent):
     def search(self, boards: Sequence[chess.Board]):
         """The PolicyOutput of one batched search over ``boards`` (rows beyond
         ``len(boards)`` are padding up to ``bucket_size``)."""
-        obs, legal = _encode(boards)
+        size = sticky_size(len(boards), self._sizes, self.shrink_ratio)
+        self._sizes.add(size)
+        obs, legal = _encode(boards, size)
         root = self.bundle.root(obs)
         self._key, key = jax.random.split(self._key)
         return self._search(self.bundle.params, key, root, jnp.asarray(~legal))

@@ -123,6 +123,7 @@ def _learned(kind: str, expected_paths: tuple[str, ...] | None = None):
             top_k=_pop(spec, options, "top_k", int, 16),
             root_slots=_pop(spec, options, "root_slots", int, 128),
             chance_top_k=_pop(spec, options, "chance_top_k", int, learned.DEFAULT_CHANCE_TOP_K),
+            shrink_ratio=_pop(spec, options, "shrink_ratio", int, 4),
         )
 
     return factory
@@ -131,7 +132,8 @@ def _learned(kind: str, expected_paths: tuple[str, ...] | None = None):
 _MCTS_HELP = (
     "options: checkpoint=PATH, simulations, chance_mode (neutral|adversarial|"
     "cooperative), sample_moves (first N moves sampled from visits), seed, top_k, "
-    "root_slots, chance_top_k (joint codes kept per chance node, default 32; 0 = all)"
+    "root_slots, chance_top_k (joint codes kept per chance node, default 32; 0 = all), "
+    "shrink_ratio (a batch pads to a compiled size until it fills 1/N of it, default 4)"
 )
 
 _FACTORIES: dict[str, tuple[Callable[[AgentSpec, dict], Agent], str]] = {

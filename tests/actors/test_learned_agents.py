@@ -114,3 +114,18 @@ def test_batches_are_padded_to_power_of_two_buckets():
     x = np.arange(6).reshape(3, 2)
     np.testing.assert_array_equal(pad_rows(x, 4), [[0, 1], [2, 3], [4, 5], [0, 1]])
     assert pad_rows(x, 3) is x
+
+
+def test_sticky_sizes_keep_a_compiled_batch_until_it_is_four_times_too_big():
+    from actors.agents.learned import sticky_size
+
+    sizes: set[int] = set()
+    seen = []
+    for n in (20, 17, 12, 9, 8, 5, 3, 2, 1):  # the games of a batch ending
+        size = sticky_size(n, sizes, 4)
+        sizes.add(size)
+        seen.append(size)
+    assert seen == [32, 32, 32, 32, 8, 8, 8, 2, 2]
+    assert sticky_size(40, sizes, 4) == 64  # a bigger batch compiles its own size
+    # shrink_ratio 1: one size per power of two, as bucket_size alone
+    assert [sticky_size(n, {32, 16}, 1) for n in (20, 9, 16)] == [32, 16, 16]
