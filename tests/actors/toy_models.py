@@ -15,6 +15,16 @@ import numpy as np
 from actors.mcts import base
 
 
+def table_root(action_logits, value, state_ids) -> base.RootFnOutput:
+    """Root output of a tabular toy model: rows ``state_ids`` of its tables."""
+    ids = jnp.asarray(state_ids, jnp.int32)
+    return base.RootFnOutput(
+        prior_logits=jnp.asarray(action_logits, jnp.float32)[ids],
+        value=jnp.asarray(value, jnp.float32)[ids],
+        embedding=ids,
+    )
+
+
 @dataclasses.dataclass(frozen=True)
 class TabularStochasticModel:
     """A finite stochastic MDP: ``S`` states, ``A`` actions, ``C`` chance outcomes.
@@ -36,12 +46,7 @@ class TabularStochasticModel:
         return self.action_logits.shape[1]
 
     def root(self, state_ids) -> base.RootFnOutput:
-        ids = jnp.asarray(state_ids, jnp.int32)
-        return base.RootFnOutput(
-            prior_logits=jnp.asarray(self.action_logits, jnp.float32)[ids],
-            value=jnp.asarray(self.value, jnp.float32)[ids],
-            embedding=ids,
-        )
+        return table_root(self.action_logits, self.value, state_ids)
 
     def decision_fn(self, params, rng_key, action, state):
         del params, rng_key
@@ -150,12 +155,7 @@ class TabularGame:
     reward: np.ndarray
 
     def root(self, state_ids) -> base.RootFnOutput:
-        ids = jnp.asarray(state_ids, jnp.int32)
-        return base.RootFnOutput(
-            prior_logits=jnp.asarray(self.action_logits, jnp.float32)[ids],
-            value=jnp.asarray(self.value, jnp.float32)[ids],
-            embedding=ids,
-        )
+        return table_root(self.action_logits, self.value, state_ids)
 
     def recurrent_fn(self, params, rng_key, action, state):
         del params, rng_key
