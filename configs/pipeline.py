@@ -1,7 +1,10 @@
 """Program configs for ``python -m pipeline.launch --config configs/pipeline.py:NAME``.
 
-NAME: ``cpu_small`` (this 2-core machine, minutes per stage) or ``paper`` (the
-paper's configs; point ``train_records`` at a dataset of the whole corpus).
+NAME: ``cpu_trunk`` (this 2-core machine, minutes per stage; the VQHybrid path
+trained from the pre-trained trunk, ``pretrained/transition_vq_hybrid_cpu_trunk``),
+``cpu_small`` (the same with the small first-generation transition model) or
+``paper`` (the paper's configs; point ``train_records`` at a dataset of the whole
+corpus).
 Records come from ``beam_jobs.pgn_to_tfrecord`` (single-player view).
 """
 
@@ -11,11 +14,13 @@ import ml_collections
 
 from configs.paths import data_path
 
+NAMES = ("cpu_trunk", "cpu_small", "paper")
 
-def get_config(arg: str = "cpu_small") -> ml_collections.ConfigDict:
-    if arg not in ("cpu_small", "paper"):
-        raise ValueError(f"unknown pipeline config {arg!r}; expected cpu_small or paper")
-    small = arg == "cpu_small"
+
+def get_config(arg: str = "cpu_trunk") -> ml_collections.ConfigDict:
+    if arg not in NAMES:
+        raise ValueError(f"unknown pipeline config {arg!r}; expected one of {', '.join(NAMES)}")
+    small = arg != "paper"
     c = ml_collections.ConfigDict()
     c.name = f"vqm_chess_{arg}"
     c.workdir = f"runs/pipeline_{arg}"

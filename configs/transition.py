@@ -28,6 +28,8 @@ SCALES = ("cpu_small", "cpu_trunk", "paper")
 
 
 TRUNK_RUN = "pretrained/trunk_cpu_6x64"
+# Other root moves whose reward the loss trains towards 0 (loss.negative_moves).
+NEGATIVE_MOVES = {"cpu_trunk": 8}
 
 
 def _model(scale: str, path: str) -> ml_collections.ConfigDict:
@@ -91,17 +93,30 @@ def make(path: str, scale: str, steps: int | None = None) -> ml_collections.Conf
     c.budget_clock = "wall"
     # A run dir (trunk or transition) to copy matching parameters from on a fresh start.
     c.init_from = TRUNK_RUN if scale == "cpu_trunk" else ""
-    c.loss = ml_collections.ConfigDict(dict(value_weight=1.0, reward_weight=1.0))
+    c.loss = ml_collections.ConfigDict(
+        dict(
+            value_weight=1.0,
+            reward_weight=1.0,
+            # > 0: the reward of this many other root moves (the policy's most
+            # probable) is trained towards 0, so the reward head tells the mating
+            # move from the rest of a position (learners/transition/losses.py).
+            negative_moves=NEGATIVE_MOVES.get(scale, 0),
+            negative_weight=1.0,
+        )
+    )
     c.optim = ml_collections.ConfigDict(
         dict(
             learning_rate=3e-4 if scale == "paper" else 1e-3,  # cpu_*: short budgets
             warmup_steps=100 if scale == "cpu_trunk" else 0,
-            # cpu_trunk: the trunk's modules (``init_from``) stay frozen while g and
-            # g' learn to drive its prediction stack and heads, then fine-tune slowly
+            # cpu_trunk: the trunk's modules (``init_from``; of the heads only the
+            # policy and value ones, the trunk never trains the reward head) stay
+            # frozen while g and g' learn to drive its prediction stack and heads,
+            # then fine-tune slowly
             # (training everything from the start, at up to 1.5e-4 during the warm-up,
             # cost the root policy 0.08-0.13 top-1 within 100 steps).
             pretrained_modules=(
-                "repr_fields,repr_in,repr_norm,repr_stack,pred_stack,heads"
+                "repr_fields,repr_in,repr_norm,repr_stack,pred_stack,"
+                "heads/policy_conv,heads/value_hidden,heads/value_out"
                 if scale == "cpu_trunk"
                 else ""
             ),

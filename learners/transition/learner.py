@@ -15,6 +15,7 @@ seconds, also in ``budget.json`` per saved step) and validates every
 
 from __future__ import annotations
 
+import functools
 import logging
 from collections.abc import Callable, Iterable, Iterator, Mapping
 
@@ -43,6 +44,22 @@ OPTIM_ADDED = dict(
     warmup_steps=0, pretrained_modules="", freeze_pretrained_steps=0, pretrained_lr_scale=1.0
 )
 
+# Loss options added after runs were saved (configs/transition.py sets them).
+LOSS_ADDED = dict(negative_moves=0, negative_weight=1.0)
+
+
+def _module_labels(pretrained: tuple[str, ...], params) -> dict:
+    """ "pretrained" / "new" for each leaf of ``params``: a leaf is pretrained when its
+    module path (``heads/value_out/kernel``) is one of ``pretrained`` or lies below
+    one (``heads`` or ``heads/value_out``)."""
+
+    def label(path, _):
+        name = "/".join(str(getattr(k, "key", k)) for k in path)
+        below = any(name == m or name.startswith(m + "/") for m in pretrained)
+        return "pretrained" if below else "new"
+
+    return jax.tree_util.tree_map_with_path(label, params)
+
 
 def _schedule(peak: float, o: ml_collections.ConfigDict, warmup: int) -> optax.Schedule:
     """Exponential decay from ``peak``, after a linear warm-up from 0 over ``warmup``
@@ -64,6 +81,7 @@ class TransitionLearner:
         if paths.uses_codes(self.path) and not self.spec.num_codebooks:
             raise ValueError(f"path {self.path!r} needs model.num_codebooks > 0")
         self.network = TransitionModel(self.spec)
+        self.loss_config = ml_collections.ConfigDict({**LOSS_ADDED, **config.loss.to_dict()})
         o = ml_collections.ConfigDict({**OPTIM_ADDED, **config.optim.to_dict()})
         self.schedule = _schedule(o.learning_rate, o, o.warmup_steps)
         adam = optax.adam(self.schedule)
@@ -72,7 +90,7 @@ class TransitionLearner:
             # (``init_from``) stay frozen for ``freeze_pretrained_steps`` while the new
             # ones learn to read and write their state, then train at
             # ``pretrained_lr_scale`` times the rate after their own warm-up.
-            pretrained = set(o.pretrained_modules.split(","))
+            pretrained = tuple(o.pretrained_modules.split(","))
             frozen = int(o.freeze_pretrained_steps)
             slow = optax.join_schedules(
                 [
@@ -83,7 +101,7 @@ class TransitionLearner:
             )
             adam = optax.multi_transform(
                 {"new": adam, "pretrained": optax.adam(slow)},
-                lambda params: {k: "pretrained" if k in pretrained else "new" for k in params},
+                functools.partial(_module_labels, pretrained),
             )
             self.pretrained_schedule = slow
         self.optimizer = optax.chain(optax.clip_by_global_norm(o.grad_clip), adam)
@@ -144,8 +162,10 @@ class TransitionLearner:
             params,
             batch,
             self.kinds,
-            value_weight=self.config.loss.value_weight,
-            reward_weight=self.config.loss.reward_weight,
+            value_weight=self.loss_config.value_weight,
+            reward_weight=self.loss_config.reward_weight,
+            negatives=int(self.loss_config.negative_moves),
+            negative_weight=self.loss_config.negative_weight,
         )
 
     def _train_step(self, state: TrainState, batch) -> tuple[TrainState, dict]:

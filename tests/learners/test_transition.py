@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -183,6 +184,31 @@ def test_pretrained_modules_stay_frozen_then_train_slowly():
     assert float(learner.pretrained_schedule(2)) == pytest.approx(0.1 * c.optim.learning_rate)
 
 
+def test_pretrained_modules_can_name_one_head():
+    """``heads/value_out`` freezes that head alone: the reward head beside it, which
+    a trunk never trains, learns from the first step."""
+    c = tiny_config("muzero_two_player")
+    c.optim.update(pretrained_modules="heads/value_out,repr_in", freeze_pretrained_steps=5)
+    learner = TransitionLearner(c)
+    window = real_windows(8, 3, num_codebooks=1)
+    window["reward"][:, 0] = 1.0
+    state = learner.init(window)
+    start = state.params
+    state, _ = learner.train_step(state, learner.to_path_batch(window))
+    state, _ = learner.train_step(state, learner.to_path_batch(window))
+
+    def same(a, b):
+        return all(
+            np.allclose(x, y)
+            for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True)
+        )
+
+    assert same(start["heads"]["value_out"], state.params["heads"]["value_out"])
+    assert same(start["repr_in"], state.params["repr_in"])
+    assert not same(start["heads"]["reward_out"], state.params["heads"]["reward_out"])
+    assert not same(start["heads"]["value_hidden"], state.params["heads"]["value_hidden"])
+
+
 def test_sigterm_saves_and_stops_and_budget_counts_across_resumes(tmp_path):
     import json
     import os
@@ -320,3 +346,44 @@ def test_a_corrupt_newest_step_falls_back_to_the_previous_one(tmp_path):
         strict=True,
     ):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+
+
+def test_negative_moves_are_the_policys_best_other_moves_and_the_reward_step():
+    from learners.transition import losses
+
+    logits = jnp.array([[0.0, 5.0, 3.0, 4.0, -1.0], [9.0, 1.0, 2.0, 0.0, 8.0]])
+    np.testing.assert_array_equal(
+        losses._negative_actions(logits, jnp.array([1, 4]), 2), [[3, 2], [0, 2]]
+    )
+    assert losses._reward_index(paths.step_kinds("vq_hybrid", 3)) == 2  # after the code
+    assert losses._reward_index(paths.step_kinds("vq_pure", 3)) == 1
+    assert losses._reward_index(paths.step_kinds("muzero_two_player", 3)) == 1
+
+
+@pytest.mark.parametrize("path", ["muzero_two_player"])
+def test_negative_moves_teach_the_reward_head_which_move_pays(path):
+    """Every window's first move pays 1 (as in a mate-in-one example). Without the
+    negative-move term the head learns that the position pays, whatever is played;
+    with it, the played move's reward stands above the other moves'."""
+    from learners.transition import losses
+
+    window = real_windows(8, 3, num_codebooks=2)
+    window["reward"][:, 0] = 1.0
+    gap, others = {}, {}
+    for negatives in (0, 4):
+        config = tiny_config(path)
+        config.loss.negative_moves = negatives
+        config.optim.learning_rate = 1e-2
+        learner = TransitionLearner(config)
+        state = learner.init(window)
+        batch = learner.to_path_batch(window)
+        for _ in range(200):
+            state, metrics = learner.train_step(state, batch)
+        outs = losses.unroll(learner.network, state.params, batch, learner.kinds, negatives=4)
+        others[negatives] = float(np.mean(outs[0]["negative_rewards"]))
+        played = float(np.mean(outs[losses._reward_index(learner.kinds)]["reward"]))
+        gap[negatives] = played - others[negatives]
+    assert others[0] > 0.5  # the failure: every move "pays"
+    assert gap[4] > 0.4 and gap[4] > gap[0] + 0.3
+    assert float(metrics["paying_move_reward_top"]) >= 0.75
+    assert float(metrics["paying_windows"]) == 1.0
