@@ -50,25 +50,60 @@ def check_output(output_dir: str, overwrite: bool) -> None:
         )
 
 
-def run(argv: list[str] | None = None) -> None:
-    args, beam_args = parse_args(sys.argv[1:] if argv is None else argv)
-    check_output(args.output_dir, args.overwrite)
-    code_labelling.match_record_paths(args.records)  # fail early, naming the glob
-    labeller = CodeLabeller(args.checkpoint, args.batch_size)
+def labelled_by(output_dir: str) -> str | None:
+    """The labeller (``PATH@STEP``) of ``output_dir/labelling.json``, or None."""
+    from pipeline.steps import read_json
+
+    info = read_json(f"{output_dir}/labelling.json")
+    return info.get("labeller") if isinstance(info, dict) else None
+
+
+def label(
+    checkpoint: str,
+    records: list[str],
+    output_dir: str,
+    *,
+    overwrite: bool = False,
+    batch_size: int = 1024,
+    records_per_batch: int = 256,
+    records_per_shard: int = 20_000,
+    beam_args: list[str] | tuple[str, ...] = (),
+) -> str:
+    """Labels the records of the globs ``records`` with the state VQVAE at
+    ``checkpoint`` into ``output_dir``; returns the labeller (``PATH@STEP``)."""
+    check_output(output_dir, overwrite)
+    code_labelling.match_record_paths(records)  # fail early, naming the glob
+    labeller = CodeLabeller(checkpoint, batch_size)
     labeller.load()  # fail early on a bad checkpoint; workers load their own copy
     logging.info("labelling with %s (%d codebooks)", labeller.source, labeller.num_codebooks)
+    beam_args = list(beam_args)
     if not any(a.startswith("--direct_num_workers") for a in beam_args):
-        beam_args = [*beam_args, "--direct_num_workers=1"]
+        beam_args.append("--direct_num_workers=1")
     with beam.Pipeline(options=PipelineOptions(beam_args)) as pipeline:
         code_labelling.build_pipeline(
             pipeline,
-            args.records,
-            args.output_dir,
-            CodeLabeller(args.checkpoint, args.batch_size),
+            records,
+            output_dir,
+            CodeLabeller(checkpoint, batch_size),
             labeller.source,
-            args.records_per_batch,
-            args.records_per_shard,
+            records_per_batch,
+            records_per_shard,
         )
+    return labeller.source
+
+
+def run(argv: list[str] | None = None) -> None:
+    args, beam_args = parse_args(sys.argv[1:] if argv is None else argv)
+    label(
+        args.checkpoint,
+        args.records,
+        args.output_dir,
+        overwrite=args.overwrite,
+        batch_size=args.batch_size,
+        records_per_batch=args.records_per_batch,
+        records_per_shard=args.records_per_shard,
+        beam_args=beam_args,
+    )
     print(f"labelled records in {args.output_dir} (labelling.json)", flush=True)
 
 

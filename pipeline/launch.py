@@ -21,7 +21,7 @@ from configs.loading import set_field
 from evaluators.suite import load_config
 from pipeline.launchers import LAUNCHERS, launch
 from pipeline.signals import EXIT_SIGTERM, Terminated
-from pipeline.stages import STAGES, build_program
+from pipeline.stages import PROGRAM_STAGES, build_program
 
 
 def _parse_value(text: str):
@@ -38,7 +38,7 @@ def add_program_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--stage",
         action="append",
-        choices=STAGES,
+        choices=PROGRAM_STAGES,
         default=None,
         help="run only these stages (repeatable); default: all",
     )
@@ -61,7 +61,7 @@ def program_from_args(args: argparse.Namespace):
             if not eq:
                 raise ValueError(f"--set {item!r} is not KEY=VALUE")
             set_field(config, key, _parse_value(value))
-        return build_program(config, tuple(args.stage or STAGES))
+        return build_program(config, tuple(args.stage or PROGRAM_STAGES))
     except (OSError, ValueError, KeyError, AttributeError) as e:
         raise ValueError(f"{args.config}: {e}") from e
 

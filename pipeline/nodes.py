@@ -293,24 +293,15 @@ def code_labelling_node(
     ctx, checkpoint: str, records: list[str], output_dir: str, beam_args: list | None = None
 ) -> None:
     """Labels ``records`` with the state VQVAE at ``checkpoint`` into ``output_dir``."""
-    import json
-    import os
-
     from learners.state_vqvae.encoding import CodeLabeller
     from pipeline import label_codes
 
     source = CodeLabeller(checkpoint).load().source
-    summary = os.path.join(output_dir, "labelling.json")
-    if os.path.exists(summary):
-        with open(summary) as f:
-            if json.load(f).get("labeller") == source:
-                log.info("%s already labelled by %s; nothing to do", output_dir, source)
-                return
+    if label_codes.labelled_by(output_dir) == source:
+        log.info("%s already labelled by %s; nothing to do", output_dir, source)
+        return
     log.info("labelling %s with %s into %s", records, source, output_dir)
-    argv = ["--checkpoint", checkpoint, "--output_dir", output_dir, "--overwrite"]
-    for pattern in records:
-        argv += ["--records", pattern]
-    label_codes.run(argv + list(beam_args or []))
+    label_codes.label(checkpoint, records, output_dir, overwrite=True, beam_args=beam_args or ())
 
 
 def transition_learner_node(

@@ -1,8 +1,13 @@
-"""The chess program: which nodes each stage runs, built from a pipeline config.
+"""The chess stages, and the program (node graph) of those that are programs.
 
-Stages, in order: ``state_vqvae`` (replay server + feeders over the raw
-trajectories + the state-VQVAE learner), ``labelling`` (the Beam job that adds
-the trained encoder's codes to the trajectories; only for VQ planning paths),
+``STAGES`` is the one set of chess stage names, in order, shared by the program
+graph (``pipeline.launch --stage``) and the chess track (``pipeline.run chess``,
+``pipeline.chess_steps``): ``dataset`` (the Beam job, PGN -> trajectories), the
+program stages, ``report`` (the model report) and ``suite`` (games of the
+trained checkpoint). The program stages (``PROGRAM_STAGES``), in order:
+``state_vqvae`` (replay server + feeders over the raw trajectories + the
+state-VQVAE learner), ``labelling`` (the Beam job that adds the trained
+encoder's codes to the trajectories; only for VQ planning paths),
 ``transition`` (its own replay server and feeders over the labelled records +
 the transition learner), and a continuous ``evaluator`` watching the
 transition learner's checkpoints. ``build_program(config, stages)`` keeps only
@@ -19,7 +24,8 @@ import ml_collections
 
 from pipeline.program import JOB, SERVICE, NodeSpec, Program
 
-STAGES = ("state_vqvae", "labelling", "transition", "evaluator")
+STAGES = ("dataset", "state_vqvae", "labelling", "transition", "report", "suite", "evaluator")
+PROGRAM_STAGES = ("state_vqvae", "labelling", "transition", "evaluator")
 
 
 def _replay_nodes(
@@ -72,10 +78,12 @@ def _replay_nodes(
     return nodes, data
 
 
-def build_program(config: ml_collections.ConfigDict, stages: tuple[str, ...] = STAGES) -> Program:
-    unknown = set(stages) - set(STAGES)
+def build_program(
+    config: ml_collections.ConfigDict, stages: tuple[str, ...] = PROGRAM_STAGES
+) -> Program:
+    unknown = set(stages) - set(PROGRAM_STAGES)
     if unknown:
-        raise ValueError(f"unknown stage(s) {sorted(unknown)}; expected some of {STAGES}")
+        raise ValueError(f"unknown stage(s) {sorted(unknown)}; expected some of {PROGRAM_STAGES}")
     nodes: list[NodeSpec] = []
     wd = config.workdir
     if "state_vqvae" in stages:
@@ -191,8 +199,8 @@ def _placed(nodes: list[NodeSpec], config, stages: tuple[str, ...]) -> list[Node
     """
     placement = config.placement.to_dict()
     names = {n.name for n in nodes}
-    if set(placement) - names and stages != STAGES:
-        names |= {n.name for n in build_program(config, STAGES).nodes}
+    if set(placement) - names and stages != PROGRAM_STAGES:
+        names |= {n.name for n in build_program(config, PROGRAM_STAGES).nodes}
     unknown = sorted(set(placement) - names)
     if unknown:
         raise ValueError(f"placement names unknown node(s) {unknown}; nodes: {sorted(names)}")

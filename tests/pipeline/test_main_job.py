@@ -1,4 +1,6 @@
-"""The main job end to end: a few fixture games and a tiny VQHybrid checkpoint."""
+"""The chess track (``pipeline.chess_steps``; ``pipeline.main_job`` and
+``pipeline.run chess``): end to end on a few fixture games and a tiny VQHybrid
+checkpoint, its dry run, stage selection and bad inputs."""
 
 from __future__ import annotations
 
@@ -8,6 +10,7 @@ import os
 import pytest
 
 from pipeline import main_job
+from pipeline import run as pipeline_run
 from tests.beam_jobs.conftest import FIXTURE_PGN
 
 
@@ -40,6 +43,16 @@ def write_games(path, count: int) -> str:
     return str(path)
 
 
+STAGES = ("dataset", "labelling", "transition", "report", "suite")
+
+
+def fake_hybrid(path) -> str:
+    """A VQHybrid workdir as the input checks see it (a config and a step folder)."""
+    (path / "checkpoints" / "3").mkdir(parents=True)
+    (path / "config.json").write_text(json.dumps({"path": "vq_hybrid"}))
+    return str(path)
+
+
 def _lines(path) -> int:
     with open(path) as f:
         return sum(1 for _ in f)
@@ -60,8 +73,10 @@ def test_main_job_runs_every_stage_then_skips_them(tmp_path, tiny_hybrid, stockf
     ]  # fmt: skip
     assert main_job.main(argv) == 0
     first = capsys.readouterr().out
-    for stage in ("dataset", "labelling", "training", "report", "evaluation"):
+    for stage in STAGES:
         assert f"{stage}: " in first and f"{stage}: skipped" not in first
+        assert (out / "logs" / f"{stage}.log").exists()
+    assert "labelled records" not in first  # the steps' own output is in their logs
     stats = json.loads((out / "data" / "single" / "stats.json").read_text())
     assert stats["games_kept"] == 12
     labelling = json.loads((out / "data" / "labelled" / "labelling.json").read_text())
@@ -92,10 +107,22 @@ def test_main_job_runs_every_stage_then_skips_them(tmp_path, tiny_hybrid, stockf
     assert _lines(games) == 2
     assert main_job.main(argv) == 0
     second = capsys.readouterr().out
-    for stage in ("dataset", "labelling", "training", "report", "evaluation"):
+    for stage in STAGES:
         assert f"{stage}: skipped" in second
+    assert "root top-1 move accuracy" in second  # the summary again
     assert _lines(games) == 2  # no game replayed
     assert main_job.checkpoint_steps(str(workdir))[-1] == 4
+
+    # --force with --stages: only the report runs again, through pipeline.run
+    report_time = os.path.getmtime(out / "report" / "model_report.json")
+    rest = argv[argv.index("--pgn") :]
+    assert (
+        pipeline_run.main(["chess", "--out", str(out), *rest, "--stages", "report", "--force"]) == 0
+    )
+    third = capsys.readouterr().out
+    assert "report: skipped" not in third and "[1/1] report" in third
+    assert os.path.getmtime(out / "report" / "model_report.json") > report_time
+    assert _lines(games) == 2
 
 
 def test_bad_inputs_are_one_error_and_exit_code_2(tmp_path, capsys):
@@ -114,3 +141,33 @@ def test_bad_inputs_are_one_error_and_exit_code_2(tmp_path, capsys):
     argv = ["--out", str(tmp_path / "o"), "--transition_checkpoint", str(tmp_path / "nope")]
     assert main_job.main(argv) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_dry_run_lists_the_stages_and_creates_nothing(tmp_path, capsys):
+    out = tmp_path / "o"
+    argv = ["--out", str(out), "--transition_checkpoint", fake_hybrid(tmp_path / "ckpt")]
+    assert pipeline_run.main(["chess", *argv, "--dry_run"]) == 0
+    text = capsys.readouterr().out
+    headers = [line for line in text.splitlines() if line.startswith("# [")]
+    assert [h.split("] ")[1].split(":")[0] for h in headers] == list(STAGES)
+    assert "-m beam_jobs.pgn_to_tfrecord --input" in text and "-m pipeline.label_codes" in text
+    assert "transition learner from step 3 to 53 via Reverb" in text
+    assert not out.exists()
+    assert main_job.main([*argv, "--dry_run", "--stages", "suite,dataset"]) == 0
+    headers = [line for line in capsys.readouterr().out.splitlines() if line.startswith("# [")]
+    assert [h.split("] ")[1].split(":")[0] for h in headers] == ["dataset", "suite"]
+
+
+def test_unknown_stage_is_an_error_naming_it(tmp_path, capsys):
+    argv = ["--out", str(tmp_path / "o"), "--transition_checkpoint", fake_hybrid(tmp_path / "c")]
+    assert pipeline_run.main(["chess", *argv, "--stages", "dataset,training"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: --stages: unknown stage(s) ['training']; known: ['dataset'")
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_stage_without_its_input_says_which_stage_to_run(tmp_path, capsys):
+    argv = ["--out", str(tmp_path / "o"), "--transition_checkpoint", fake_hybrid(tmp_path / "c")]
+    assert main_job.main([*argv, "--stages", "report"]) == 2
+    err = capsys.readouterr().err
+    assert "stage report:" in err and "run the transition stage first" in err
