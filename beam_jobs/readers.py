@@ -222,6 +222,7 @@ def window_dataset(
     num_codebooks: int = 0,
     corrupt: shard_records.CorruptShards | None = None,
     end_fraction: float = 0.0,
+    mix_weights: list[float] | tuple[float, ...] | None = None,
 ) -> tf.data.Dataset:
     """Windows (see module docstring), one per trajectory visit, start ~ U[0, T).
 
@@ -231,17 +232,25 @@ def window_dataset(
     step, start ~ U[max(0, T - length), T) (oversamples the ends of games, where
     the terminal rewards are); the rest start ~ U[0, T).
     ``corrupt``: see ``trajectory_dataset``.
+    ``mix_weights``: one weight per glob of ``pattern`` (comma-separated or a
+    list): each glob is its own endless stream and every trajectory comes from
+    glob i with probability w_i / sum(w). Without it the globs' files are read
+    together, so a small set (mate examples beside whole games) is used up early
+    in each pass and then missing until the next.
     """
     if not 0.0 <= end_fraction <= 1.0:
         raise ValueError(f"end_fraction must be in [0, 1], got {end_fraction}")
-    trajectories = trajectory_dataset(
-        pattern,
-        shuffle_files=seed is not None or repeat,
-        seed=seed,
-        shard=shard,
-        repeat=repeat,
-        corrupt=corrupt,
-    )
+    if mix_weights:
+        trajectories = _mixed_trajectories(pattern, mix_weights, seed, shard, repeat, corrupt)
+    else:
+        trajectories = trajectory_dataset(
+            pattern,
+            shuffle_files=seed is not None or repeat,
+            seed=seed,
+            shard=shard,
+            repeat=repeat,
+            corrupt=corrupt,
+        )
     if shuffle_buffer:
         trajectories = trajectories.shuffle(shuffle_buffer, seed=seed)
 
@@ -265,6 +274,33 @@ def window_dataset(
         return make_window(traj, length, start, packed, num_codebooks, key=keys[1])
 
     return trajectories.enumerate().map(to_window, num_parallel_calls=tf.data.AUTOTUNE)
+
+
+def _mixed_trajectories(pattern, weights, seed, shard, repeat, corrupt) -> tf.data.Dataset:
+    """Trajectories drawn from each glob of ``pattern`` with probability ~ ``weights``."""
+    globs = pattern.split(",") if isinstance(pattern, str) else list(pattern)
+    weights = [float(w) for w in weights]
+    if len(weights) != len(globs):
+        raise ValueError(
+            f"mix_weights {weights} needs one weight per glob of {globs} ({len(globs)})"
+        )
+    if min(weights) < 0 or sum(weights) <= 0:
+        raise ValueError(f"mix_weights {weights} must be >= 0 with a positive sum")
+    if not repeat:
+        raise ValueError("mix_weights needs repeat=True (each glob is an endless stream)")
+    streams = [
+        trajectory_dataset(
+            glob,
+            shuffle_files=True,
+            seed=None if seed is None else seed + i,
+            shard=shard,
+            repeat=True,
+            corrupt=corrupt,
+        )
+        for i, glob in enumerate(globs)
+    ]
+    total = sum(weights)
+    return tf.data.Dataset.sample_from_datasets(streams, [w / total for w in weights], seed=seed)
 
 
 def window_signature(

@@ -151,6 +151,10 @@ def make(path: str, scale: str, steps: int | None = None) -> ml_collections.Conf
             # Share of training windows that hold the game's last step (its terminal
             # reward); cpu_trunk oversamples game ends so the reward head sees mates.
             end_fraction=0.25 if scale == "cpu_trunk" else 0.0,
+            # "": the globs of train_records are read together; "0.8,0.2": one
+            # weight per glob, each glob its own endless stream (a fixed share of
+            # mate examples beside the games, beam_jobs.readers.window_dataset).
+            mix_weights="",
             shuffle_buffer=2048,
             prefetch=4,
         )

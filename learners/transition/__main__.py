@@ -25,6 +25,16 @@ _WORKDIR = flags.DEFINE_string("workdir", None, "checkpoints and logs")
 flags.mark_flags_as_required(["config", "workdir"])
 
 
+def _weights(text: str) -> list[float] | None:
+    """ "0.8,0.2" -> [0.8, 0.2]; "" -> None (config ``data.mix_weights``)."""
+    if not text:
+        return None
+    try:
+        return [float(w) for w in str(text).split(",")]
+    except ValueError:
+        raise ValueError(f"data.mix_weights {text!r}: expected comma-separated numbers") from None
+
+
 def main(argv):
     del argv
     logging.getLogger().setLevel(logging.INFO)
@@ -42,6 +52,7 @@ def main(argv):
             seed=config.seed + start_step,
             shuffle_buffer=d.shuffle_buffer,
             end_fraction=d.get("end_fraction", 0.0),
+            mix_weights=_weights(d.mix_weights),
         )
 
     make_valid = None

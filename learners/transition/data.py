@@ -26,10 +26,12 @@ def record_batches(
     shuffle_buffer: int = 2048,
     repeat: bool = True,
     end_fraction: float = 0.0,
+    mix_weights: list[float] | None = None,
 ) -> Iterator[dict]:
     """Endless (or one-pass) batches of random windows of the records ``pattern``
     (``end_fraction``: share of windows that hold the game's end; see
-    ``beam_jobs.readers.window_dataset``)."""
+    ``beam_jobs.readers.window_dataset``; ``mix_weights``: one weight per
+    comma-separated glob of ``pattern``, see there)."""
     dataset = readers.window_dataset(
         pattern,
         length,
@@ -39,6 +41,7 @@ def record_batches(
         packed=True,
         num_codebooks=num_codebooks,
         end_fraction=end_fraction,
+        mix_weights=mix_weights,
     )
     dataset = dataset.batch(batch_size, drop_remainder=repeat).prefetch(2)
     for packed in dataset.as_numpy_iterator():

@@ -79,6 +79,20 @@ def test_end_fraction_oversamples_game_ends(single_dataset):
         readers.window_dataset(pattern, 10, end_fraction=1.5)
 
 
+def test_mix_weights_give_each_glob_its_share(single_dataset, two_dataset):
+    single = schema.shard_pattern(str(single_dataset[0]), "train")
+    two = schema.shard_pattern(str(two_dataset[0]), "train")
+    mixed = readers._mixed_trajectories(f"{single},{two}", [0.8, 0.2], 5, None, True, None)
+    colors = np.array([int(t["color"]) for t in mixed.take(600)])
+    assert abs(np.mean(colors == -1) - 0.2) < 0.06  # two-view trajectories have color -1
+    ds = readers.window_dataset(f"{single},{two}", 10, seed=1, mix_weights=[0.5, 0.5])
+    assert next(iter(ds))["observation"].shape == (10, schema.OBSERVATION_SIZE)
+    with pytest.raises(ValueError, match="one weight per glob"):
+        readers.window_dataset(f"{single},{two}", 10, mix_weights=[1.0])
+    with pytest.raises(ValueError, match="repeat"):
+        readers.window_dataset(f"{single},{two}", 10, repeat=False, mix_weights=[1.0, 1.0])
+
+
 def test_seeded_window_streams_repeat_exactly(single_dataset):
     out, _ = single_dataset
     pattern = schema.shard_pattern(str(out), "*")  # every shard: a parallel interleave
