@@ -742,6 +742,7 @@ def load_track(spec: str, overrides: list[str]):
 def main(argv: list[str] | None = None, prog: str | None = None, runner=None) -> int:
     """The command line; exit code 1 for bad input or a failed step."""
     args = parse_args(argv, prog)
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")  # the in-process Beam job's TensorFlow
     try:
         track = load_track(args.config, args.set)
         stages = parse_stages(args.stages) or list(STAGES)
