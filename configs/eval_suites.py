@@ -6,8 +6,8 @@ NAME:
   paper_ladder:AGENT  the paper's protocol: 200 games per level (100 as White).
   budgets:AGENT       AGENT (an MCTS agent taking ``simulations=N``) at budgets
                       {1, 10, 100, 400, 800, 1200} against Stockfish level 0.
-  reproduction[:N]    the paper's main comparison with the committed cpu_small
-                      checkpoints (``pretrained/transition_*``): MuZeroChess two- and
+  reproduction[:N]    the paper's main comparison with the committed cpu_trunk
+                      checkpoints (``pretrained/transition_*_cpu_trunk``): MuZeroChess two- and
                       single-player, VQHybrid and VQPure (adversarial, neutral), the
                       Q-value and imitation agents, each against Stockfish levels 0
                       and 5 at 100 simulations, and VQHybrid against MuZeroChess head
@@ -131,7 +131,7 @@ def _stochastic(spec: str, seed: int) -> str:
 
 
 def _checkpoint(path: str) -> str:
-    return f"checkpoint=pretrained/transition_{path}_cpu_small"
+    return f"checkpoint=pretrained/transition_{path}_cpu_trunk"
 
 
 # label -> agent spec of the paper's main comparison (100 simulations each).

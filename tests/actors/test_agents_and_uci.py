@@ -187,8 +187,8 @@ UCI_RESPONSE = re.compile(
     r"|bestmove ([a-h][1-8][a-h][1-8][qrbn]?|0000)( ponder \S+)?)"
 )
 COMMITTED_AGENTS = [
-    "imitation,checkpoint=pretrained/transition_vq_hybrid_cpu_small",
-    "vq_hybrid,checkpoint=pretrained/transition_vq_hybrid_cpu_small,simulations=2",
+    "imitation,checkpoint=pretrained/transition_vq_hybrid_cpu_trunk",
+    "vq_hybrid,checkpoint=pretrained/transition_vq_hybrid_cpu_trunk,simulations=2",
 ]
 
 

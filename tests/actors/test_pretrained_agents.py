@@ -1,4 +1,4 @@
-"""Every agent on the committed cpu_small checkpoints plays legal chess against
+"""Every agent on the committed cpu_trunk checkpoints plays legal chess against
 Stockfish level 0, through ``evaluators.match`` and through ``actors.uci``."""
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ def _spec(label: str, simulations: int = 8) -> str:
 
 def test_every_committed_checkpoint_exists():
     for path in PATHS:
-        run = pathlib.Path(REPO_ROOT) / "pretrained" / f"transition_{path}_cpu_small"
+        run = pathlib.Path(REPO_ROOT) / "pretrained" / f"transition_{path}_cpu_trunk"
         assert (run / "config.json").exists() and (run / "MODEL_CARD.md").exists(), run
         assert any((run / "checkpoints").iterdir()), run
 
@@ -55,7 +55,7 @@ def test_uci_games_with_committed_checkpoints(label, stockfish_path):
         cwd=REPO_ROOT,
         timeout=120,
     )
-    sf = chess.engine.SimpleEngine.popen_uci(stockfish_path)
+    sf = chess.engine.SimpleEngine.popen_uci(stockfish_path, timeout=60)  # a loaded machine
     sf.configure({"Skill Level": 0})
     try:
         for white, black in ((ours, sf), (sf, ours)):
