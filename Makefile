@@ -55,8 +55,10 @@ format: setup
 	$(VENV)/bin/ruff format .
 	$(VENV)/bin/ruff check --fix .
 
+# The headline figure of each benchmark area (bench/, numbers in BENCHMARKS.md), a few
+# minutes in all; `python -m bench.AREA --help` lists each area's other measurements.
 bench: setup
-	$(VPY) bench/bench_encoding.py
+	$(VPY) -m bench
 
 clean-venv:
 	rm -rf $(VENV)
