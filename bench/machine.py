@@ -78,8 +78,8 @@ def cli(
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
         add_arguments(p)
-        p.set_defaults(run=run)
+        p.set_defaults(_run=run)
     args = parser.parse_args(argv)
     if args.command is None:
         args = parser.parse_args([headline])
-    return args.run(args)
+    return args._run(args)

@@ -83,3 +83,9 @@ def test_maze_track_reads_the_stage_times_of_the_driver():
     assert maze._DONE.match("[2/5] dataset: 4 train / 2 test in 3.5 s").group(2) == "3.5"
     line = "maze_track: stages collect,dataset complete in 270.0 s"
     assert maze._TOTAL.search(line).group(1) == "270.0"
+
+
+def test_cli_keeps_an_option_named_run():
+    commands = {"x": (lambda p: p.add_argument("--run", default="r"), lambda a: a.run)}
+    assert machine.cli("prog", "doc", commands, "x", ["x", "--run", "dir"]) == "dir"
+    assert machine.cli("prog", "doc", commands, "x", []) == "r"
