@@ -2,7 +2,7 @@
 
 XLA:CPU (jax 0.4.34, thunk runtime) runs the convolutions and dots inside a
 ``cond`` branch without its intra-op (Eigen) thread pool; a ``while`` body keeps it
-(BENCHMARKS.md, "MCTS search", measured with ``bench/bench_conditionals.py``).
+(BENCHMARKS.md, "Search", measured with ``python -m bench.search conditionals``).
 :func:`update_if` and :func:`switch_update` are the CPU layer's
 ``cond_update`` / ``switch_update`` (:mod:`actors.mcts.primitives`): same results,
 every branch traced once, only the selected one evaluated.
