@@ -162,6 +162,17 @@ def copy_checkpoint(src_workdir: str, step: int, dst: str) -> None:
     os.replace(tmp, dst)
 
 
+def _model_defaults() -> dict:
+    """The ``TransitionModelSpec`` fields that have a default, with it."""
+    from networks.transition_model import TransitionModelSpec
+
+    return {
+        f.name: f.default
+        for f in dataclasses.fields(TransitionModelSpec)
+        if f.default is not dataclasses.MISSING
+    }
+
+
 def transition_program_config(config, out: dict, ckpt_config: dict, num_steps: int):
     """The pipeline config of the ``transition`` stage: small replay, one feeder."""
     from beam_jobs import schema
@@ -180,6 +191,10 @@ def transition_program_config(config, out: dict, ckpt_config: dict, num_steps: i
         for key in ("model", "optim", "loss", "batch_size", "unroll_steps")
         if key in ckpt_config
     }
+    if "model" in ckpt_config:
+        # A stored model config without a later field (a cpu_small run has no
+        # trunk_block) means the field's default, not the pipeline config's value.
+        config.transition.overrides["model"] = {**_model_defaults(), **ckpt_config["model"]}
     config.num_feeders = 1
     config.windows_per_item = group
     config.replay_min_size = max(1, REPLAY_MIN_WINDOWS // group)
