@@ -3,7 +3,9 @@
     python -m evaluators.ladder calibrate --config configs/ladder.py[:NAME] --games N --out DIR
 
 NAME:
-  default  (no NAME) a uniform random mover, Stockfish 15.1 Skill Level 0 at 1, 16,
+  default  (no NAME) a uniform random mover; Stockfish 15.1 Skill Level 0 at 256 nodes
+           playing a uniformly random move with probability 0.75, 0.5 and 0.25;
+           Skill Level 0 at 1, 16,
            256, 4096 and 20,000 nodes a move, the anchor (``UCI_LimitStrength``
            at ``UCI_Elo`` 1350, the engine's lowest setting, 20,000 nodes) and
            Skill Levels 3 and 6 at 20,000 nodes; anchor: that rung = 1350 Elo.
@@ -94,6 +96,15 @@ def get_config(arg: str = "") -> ml_collections.ConfigDict:
     if arg in ("", "default"):
         c.rungs = [
             _rung("random", "random"),
+            # The gap between random and Skill 0 (~1,600 Elo, calibration of
+            # 2026-12-22): Skill 0 at 256 nodes with a share of uniformly random moves.
+            *(
+                _rung(
+                    f"sf0_n256_r{int(p * 100)}",
+                    f"stockfish:0,nodes=256,random={p},seed=1,{SF_LIMIT}",
+                )
+                for p in (0.75, 0.5, 0.25)
+            ),
             *(_sf(0, n) for n in (1, 16, 256, 4096, 20_000)),
             _rung("sf_elo1350", f"stockfish:0,elo=1350,nodes=20000,{SF_LIMIT}"),
             _sf(3, 20_000),

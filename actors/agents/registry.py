@@ -2,7 +2,8 @@
 
 Examples: ``random``, ``random,seed=7``, ``stockfish:0``,
 ``stockfish:5,movetime=0.1``, ``stockfish:20,nodes=20000,threads=2,hash=64``,
-``stockfish:0,elo=1350,nodes=20000`` (UCI_LimitStrength at UCI_Elo 1350).
+``stockfish:0,elo=1350,nodes=20000`` (UCI_LimitStrength at UCI_Elo 1350),
+``stockfish:0,nodes=256,random=0.5,seed=1`` (half its moves uniformly random).
 Later stages register their learned agents with ``register``.
 """
 
@@ -12,6 +13,7 @@ import dataclasses
 from collections.abc import Callable
 
 from actors.agents.base import Agent
+from actors.agents.noisy_agent import NoisyAgent
 from actors.agents.random_agent import RandomAgent
 from actors.agents.stockfish_agent import StockfishAgent
 from envs.chess.stockfish import StockfishConfig
@@ -78,10 +80,15 @@ def _stockfish(spec: AgentSpec, options: dict) -> Agent:
         hash_mb=_pop(spec, options, "hash", int, 16),
         uci_elo=_pop(spec, options, "elo", int),
     )
+    noise = _pop(spec, options, "random", float, 0.0)
+    seed = _pop(spec, options, "seed", int)
+    if not 0.0 <= noise <= 1.0:
+        raise ValueError(f"agent spec {spec.text!r}: random={noise} is not in [0, 1]")
     try:
-        return StockfishAgent(config)
+        agent = StockfishAgent(config)
     except ValueError as e:
         raise ValueError(f"agent spec {spec.text!r}: {e}") from None
+    return NoisyAgent(agent, noise, seed) if noise else agent
 
 
 def _checkpoint(spec: AgentSpec, options: dict) -> str:
@@ -150,7 +157,8 @@ _FACTORIES: dict[str, tuple[Callable[[AgentSpec, dict], Agent], str]] = {
     "stockfish": (
         _stockfish,
         "stockfish:LEVEL (0..20); options: movetime (s), nodes, depth, threads, hash (MiB), "
-        "path, elo (UCI_LimitStrength at this UCI_Elo, 1350..2850, replaces the level)",
+        "path, elo (UCI_LimitStrength at this UCI_Elo, 1350..2850, replaces the level), "
+        "random (probability of a uniformly random legal move instead), seed",
     ),
 }
 
