@@ -10,6 +10,7 @@ import threading
 import chess
 
 from actors.agents.base import Agent, SearchLimit
+from actors.agents.random_agent import RandomAgent
 
 
 class NoisyAgent:
@@ -23,6 +24,7 @@ class NoisyAgent:
         self.p = p
         self.name = f"{inner.name},random={p}"
         self._rng = random.Random(seed)
+        self._random = RandomAgent(rng=self._rng)  # one stream: the coin, then the move
 
     def select_move(
         self,
@@ -31,10 +33,7 @@ class NoisyAgent:
         stop: threading.Event | None = None,
     ) -> chess.Move:
         if self._rng.random() < self.p:
-            moves = list(board.legal_moves)
-            if not moves:
-                raise ValueError(f"no legal moves in {board.fen()}")
-            return self._rng.choice(moves)
+            return self._random.select_move(board, limit, stop)
         return self.inner.select_move(board, limit, stop)
 
     def new_game(self) -> None:

@@ -13,9 +13,11 @@ from actors.agents.base import BaseAgent, SearchLimit
 class RandomAgent(BaseAgent):
     """Picks uniformly among the legal moves (seeded)."""
 
-    def __init__(self, seed: int | None = None):
+    def __init__(self, seed: int | None = None, rng: random.Random | None = None):
+        """``rng``: draw from this generator (shared with a caller) instead of a
+        fresh one seeded with ``seed``."""
         self.name = "random"
-        self._rng = random.Random(seed)
+        self._rng = rng if rng is not None else random.Random(seed)
 
     def select_move(
         self,
